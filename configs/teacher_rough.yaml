@@ -4,6 +4,7 @@
 #   python scripts/train_teacher.py --config configs/teacher_rough.yaml
 seed: 1
 max_iterations: 3000
+save_interval: 25
 ppo:
   num_mini_batches: 2
 model:

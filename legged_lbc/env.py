@@ -43,7 +43,7 @@ class LeggedEnv(VecEnv):
         self.terrain_stage = None if cfg.terrain.strip() == "flat" else TerrainStage(
             cfg.terrain, cfg.num_envs, np.random.default_rng([cfg.seed, 2]),
             load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
-            cfg.terrain_edge_margin, evaluation=cfg.evaluation)
+            cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt)
         self.robot = self._load_robot()
         # Ideal PD is evaluated by MuJoCo itself (position servos) every physics step, unless torques must
         # be scaled per env (motor-strength randomization); other actuator models run in numpy/torch.
@@ -281,6 +281,15 @@ class LeggedEnv(VecEnv):
         """Once per training iteration: lets the terrain curriculum update when due."""
         if self.terrain_stage is not None:
             self.terrain_stage.end_iteration(iteration)
+
+    def curriculum_state(self) -> dict:
+        """The terrain curriculum's state (JSON-able; empty without a curriculum), for checkpoints."""
+        return {} if self.terrain_stage is None else self.terrain_stage.state_dict()
+
+    def load_curriculum_state(self, state: dict) -> None:
+        """Restore `curriculum_state()` (resume); a no-op without a curriculum."""
+        if self.terrain_stage is not None:
+            self.terrain_stage.load_state_dict(state)
 
     def save_curriculum_plots(self, folder) -> list:
         """PNGs of the curriculum's particle history (none without a curriculum)."""

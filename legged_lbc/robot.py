@@ -71,7 +71,11 @@ class SimConfig:
     """Newton line search: with 10 iterations loaded feet sank through the floor (measured); at 50 the
     solver converges in ~1 iteration and the robot stands steady to 0.1 mm."""
     impratio: float = 100.0
-    cone: str = "elliptic"
+    """Friction-to-normal impedance ratio: at 1 the standing robot's feet creep outwards (2.4 cm in 4 s)."""
+    cone: str = "pyramidal"
+    """On heightfields (4-8 contacts per foot) the elliptic cone spent 246 of 273 us per step in the
+    constraint solver; pyramidal steps 2.9x faster there (3.3k -> 9.7k steps/s on a stairs tile, 4.7k -> 16.4k
+    on hills), stands as still (0.75 mm drift in 4 s) and the flat teacher tracks as well."""
     foot_friction: float = 0.8
     ground_friction: float = 1.0
 

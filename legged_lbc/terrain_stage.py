@@ -67,7 +67,7 @@ class TerrainStage:
     """Per-env heightfield tiles, their spawn points, edge checks and the curriculum bookkeeping."""
 
     def __init__(self, text: str, num_envs: int, rng: np.random.Generator, curriculum_cfg: CurriculumConfig,
-                 edge_margin: float, evaluation: bool = False) -> None:
+                 edge_margin: float, evaluation: bool = False, policy_dt: float = 0.02) -> None:
         self.specs, self.use_curriculum = parse_terrain(text)
         self.n, self.rng, self.edge_margin, self.evaluation = num_envs, rng, edge_margin, evaluation
         k = len(self.specs)
@@ -77,6 +77,8 @@ class TerrainStage:
         self.filters = ([ParticleFilterCurriculum(s, curriculum_cfg, np.random.default_rng(rng.integers(2**63)))
                          for s in self.specs] if self.use_curriculum else [])
         self.velocity_threshold = curriculum_cfg.velocity_threshold
+        self.velocity_alpha = min(1.0, policy_dt / max(curriculum_cfg.velocity_window_s, 1e-9))
+        self.warmup_steps = int(round(curriculum_cfg.velocity_window_s / policy_dt))
         probes = [s.generate(np.random.default_rng(0)) for s in self.specs]
         self.cell_size = min(p.cell_size for p in probes)
         half = probes[0].half_extent
@@ -94,6 +96,8 @@ class TerrainStage:
         self.tiles: list[Heightfield | None] = [None] * num_envs
         self._tr_sum = np.zeros(num_envs)
         self._tr_count = np.zeros(num_envs)
+        self._v_avg = np.zeros((num_envs, 2))   # heading-frame base velocity, averaged over the window
+        self._age = np.zeros(num_envs, dtype=np.int64)
         self.hfield_id = -1
         self._grid_pts: np.ndarray | None = None
 
@@ -151,6 +155,8 @@ class TerrainStage:
             out.xy[k], out.z[k], out.yaw[k], out.friction[k] = hf.spawn_xy, hf.spawn_z, hf.spawn_yaw, hf.friction
         self._tr_sum[env_ids] = 0.0
         self._tr_count[env_ids] = 0.0
+        self._v_avg[env_ids] = 0.0
+        self._age[env_ids] = 0
         return out
 
     # ------------------------------------------------------------------ per step
@@ -159,15 +165,19 @@ class TerrainStage:
         return (np.abs(base_xy) > self.half_extent - self.edge_margin).any(axis=1)
 
     def track(self, lin_vel_w: np.ndarray, commands: np.ndarray, yaw: np.ndarray) -> None:
-        """Accumulate ν: base velocity along the commanded direction above min(threshold, half the commanded
-        speed), over steps with a commanded speed of at least MIN_COMMAND."""
+        """Accumulate ν: the base velocity in the heading frame, averaged over `velocity_window_s` (the trot's
+        within-stride velocity swings are ~±0.2 m/s, as large as the threshold), projected on the commanded
+        direction, above min(threshold, half the commanded speed). Counted on steps with a commanded speed of
+        at least MIN_COMMAND, after the first window of the episode."""
         c, s = np.cos(yaw), np.sin(yaw)
         v_heading = np.stack([c * lin_vel_w[:, 0] + s * lin_vel_w[:, 1], -s * lin_vel_w[:, 0] + c * lin_vel_w[:, 1]], 1)
+        self._v_avg += self.velocity_alpha * (v_heading - self._v_avg)
+        self._age += 1
         speed = np.linalg.norm(commands[:, :2], axis=1)
-        moving = speed >= MIN_COMMAND
-        proj = np.sum(v_heading * commands[:, :2], axis=1) / np.maximum(speed, 1e-9)
-        self._tr_sum += moving & (proj > np.minimum(self.velocity_threshold, 0.5 * speed))
-        self._tr_count += moving
+        counted = (speed >= MIN_COMMAND) & (self._age > self.warmup_steps)
+        proj = np.sum(self._v_avg * commands[:, :2], axis=1) / np.maximum(speed, 1e-9)
+        self._tr_sum += counted & (proj > np.minimum(self.velocity_threshold, 0.5 * speed))
+        self._tr_count += counted
 
     def end_episodes(self, env_ids: np.ndarray, fell: np.ndarray) -> None:
         """Record the finished trajectories' traversability (0 after a fall) in their filters."""
@@ -195,6 +205,18 @@ class TerrainStage:
             if np.isfinite(st["desirable"]):
                 out[f"/curriculum/{name}/desirable_share"] = st["desirable"]
         return out
+
+    def state_dict(self) -> dict[str, Any]:
+        """The filters' states by type name (empty without a curriculum)."""
+        return {name: f.state_dict() for name, f in zip(self.names, self.filters)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore `state_dict()`; the terrain types must be the same as when it was saved."""
+        if set(state) != set(self.names if self.filters else []):
+            raise ConfigError(f"curriculum state has terrain types {sorted(state)}, this env {sorted(self.names)}; "
+                              f"resume with the terrain setting the run was started with")
+        for name, f in zip(self.names, self.filters):
+            f.load_state_dict(state[name])
 
     def save_plots(self, folder: str | Path) -> list[Path]:
         """One PNG of the particle history per terrain type: `curriculum_<type>.png`."""

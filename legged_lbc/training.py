@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import random
 import time
 from dataclasses import asdict, dataclass, field
@@ -13,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 import torch
+from rsl_rl.modules import EmpiricalNormalization
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 from tqdm import tqdm
@@ -120,6 +122,11 @@ class _ProgressLogger(Logger):
             self.on_iteration(it, self.last)
 
 
+FINETUNE_LEARNING_RATE = 5e-5
+"""Initial learning rate when fine-tuning from a checkpoint without optimizer state: where the adaptive
+schedule settles on a trained teacher (4e-5 to 1.3e-4 with 256 envs x 24 steps, measured)."""
+
+
 class TeacherRunner(OnPolicyRunner):
     """OnPolicyRunner with atomic checkpoints that carry the config, and weights-only loading."""
 
@@ -149,6 +156,9 @@ class TeacherRunner(OnPolicyRunner):
         saved["infos"] = {"model_kind": self.MODEL_KIND, "obs_dims": self.obs_dims(),
                           "num_actions": self.env.num_actions, "config": asdict(self.train_cfg),
                           "saved_at": time.time(), **(infos or {})}
+        curriculum = self.env.curriculum_state()
+        if curriculum:
+            saved["infos"]["curriculum"] = json.dumps(curriculum)   # plain JSON: safe to load weights-only
         save_atomic(saved, path)
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
@@ -159,9 +169,32 @@ class TeacherRunner(OnPolicyRunner):
             load_iteration = self.alg.load(data, load_cfg, strict)
         except RuntimeError as exc:
             raise RuntimeError(f"checkpoint '{path}' does not match the model of this config: {exc}") from exc
-        if load_iteration:
+        infos = data.get("infos") or {}
+        if load_iteration:             # a resume: the curriculum continues where it was
             self.current_learning_iteration = int(data["iter"]) + 1
-        return data.get("infos") or {}
+            if infos.get("curriculum"):
+                self.env.load_curriculum_state(json.loads(infos["curriculum"]))
+        return infos
+
+    def continue_learning_rate(self, path: str) -> None:
+        """Start from the learning rate the checkpoint's adaptive schedule had reached, not the config's
+        initial one: a fresh Adam step at 1e-3 on a trained teacher gave a KL of 3-9 (the schedule's target is
+        0.01) and undid the flat gait in one iteration (measured). Exported checkpoints carry no optimizer:
+        then FINETUNE_LEARNING_RATE."""
+        groups = (load_checkpoint(path).get("optimizer_state_dict") or {}).get("param_groups") or []
+        lr = float(groups[0]["lr"]) if groups and "lr" in groups[0] else FINETUNE_LEARNING_RATE
+        self.alg.learning_rate = min(lr, self.alg.learning_rate)
+        for group in self.alg.optimizer.param_groups:
+            group["lr"] = self.alg.learning_rate
+
+    def shorten_normalizer_memory(self, samples: int) -> None:
+        """Let the observation normalizers forget all but `samples` worth of history (fine-tuning on new
+        terrain: a flat teacher's statistics of a constant height scan would otherwise take as many samples
+        as it was trained on to adapt)."""
+        for model in (self.alg.actor, self.alg.critic):
+            norm = getattr(model, "obs_normalizer", None)
+            if isinstance(norm, EmpiricalNormalization):
+                norm.count.fill_(min(int(norm.count), samples))
 
 
 def make_env(cfg: TrainConfig) -> LeggedEnv:
@@ -189,7 +222,9 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         print(f"resumed from {ckpt} at iteration {runner.current_learning_iteration}")
     elif init_from is not None:  # fine-tune: weights only, fresh optimizer and iteration count
         runner.load(str(init_from), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False})
-        print(f"initialised from {init_from}")
+        runner.shorten_normalizer_memory(cfg.num_steps_per_env * env.num_envs)
+        runner.continue_learning_rate(str(init_from))
+        print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g})")
     remaining = cfg.max_iterations - runner.current_learning_iteration
     runner.logger.bar.n = runner.current_learning_iteration
     try:

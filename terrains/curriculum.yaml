@@ -10,3 +10,4 @@ init_spread: 1          # grid cells above the easy end used at init
 replay_size: 1000       # replay memory capacity (FIFO)
 max_wait: 50            # iterations an update may wait for n_traj trajectories per particle
 velocity_threshold: 0.2 # m/s, for the caller's traversability (command-projected base velocity)
+velocity_window_s: 1.0  # s, the base velocity is averaged over this window (and the first window of an episode skipped)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -149,9 +151,25 @@ def test_fixed_spec_plot_and_state(tmp_path) -> None:
     pf.plot_history(tmp_path / "steps.png")
     assert (tmp_path / "steps.png").stat().st_size > 1000
     clone = make("steps", seed=99)
-    clone.load_state_dict(pf.state_dict())
+    clone.load_state_dict(json.loads(json.dumps(pf.state_dict())))     # checkpoints store it as JSON
     np.testing.assert_array_equal(clone.particles, pf.particles)
     assert clone.assign() == pf.assign()
+
+
+def test_bimodal_traversability_guides_particles_to_the_band() -> None:
+    """A policy that either crosses (Tr 1) or falls (Tr 0), never in between: no trajectory is ever in the
+    band, so SIR alone is a random walk; the guided step walks the particles up to the hardest grid point
+    that is still crossed (0.125 m on the 0.025 m grid) and holds them there."""
+    pf = make("steps:width=0.3", seed=5)
+    rng = np.random.default_rng(6)
+    for it in range(10, 310, 10):
+        for _ in range(pf.cfg.n_traj * pf.cfg.n_particle):
+            handle, params = pf.assign()
+            pf.record(handle, 1.0 if params["height"] <= 0.14 + 1e-9 or rng.random() < 0.1 else 0.0)
+        assert pf.maybe_update(it)
+    heights = pf.param_values()[:, 0]
+    assert pf.counts["guided"] > 0 and pf.stats()["desirable"] == 0.0
+    assert np.all(np.abs(heights - 0.145) <= 0.03), heights          # between 0.125 and 0.15
 
 
 def test_config_dataclass_defaults_match_yaml() -> None:

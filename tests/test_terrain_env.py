@@ -133,7 +133,8 @@ def test_tile_regenerates_at_reset():
 def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     cfg = load_config(TrainConfig, data={"env": {
         "num_envs": 3, "num_threads": 1, "terrain": "rough", "episode_length_s": 0.1,
-        "curriculum": {"n_evaluate": 1, "n_traj": 1, "max_wait": 0, "n_particle": 2}}, "num_steps_per_env": 4})
+        "curriculum": {"n_evaluate": 1, "n_traj": 1, "max_wait": 0, "n_particle": 2, "velocity_window_s": 0.02}},
+        "num_steps_per_env": 4})
     env = LeggedEnv(cfg.env)
     logs = [env.step(_zero(env))[3]["log"] for _ in range(5)]
     log = next(lg for lg in logs if "/curriculum/hills/amplitude_mean" in lg)
@@ -148,7 +149,17 @@ def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     paths = env.save_curriculum_plots(tmp_path)
     assert sorted(p.name for p in paths) == ["curriculum_hills.png", "curriculum_stairs.png", "curriculum_steps.png"]
     assert all(p.stat().st_size > 1000 for p in paths)
+    runner.save(str(tmp_path / "model_5.pt"))            # the curriculum travels with the checkpoint
+    state = env.curriculum_state()
     env.close()
+
+    env2 = LeggedEnv(cfg.env)
+    assert env2.curriculum_state() != state
+    runner2 = TeacherRunner(env2, cfg, log_dir=None)
+    runner2.load(str(tmp_path / "model_5.pt"))
+    assert env2.curriculum_state() == state
+    assert [len(f.history) for f in env2.terrain_stage.filters] == [1, 1, 1]
+    env2.close()
 
 
 def test_randomization_friction_mass_motor_encoder_noise_per_env():

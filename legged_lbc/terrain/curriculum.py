@@ -7,6 +7,11 @@ trajectories at their grid point with Tr in the desirable band, resampled (SIR, 
 replay memory, then each is replaced from the replay memory with p_replay, else moved to an adjacent grid
 value with p_transition. Measurements are keyed by grid point, so a trajectory that started before an
 update still counts for the parameters it actually ran on.
+
+One addition to the paper's filter: when no particle of a type has a trajectory in the band (all weights 0,
+e.g. a policy that either crosses a terrain, Tr ~ 1, or falls, Tr = 0), plain SIR degenerates to a random
+walk. Then each particle whose mean Tr is above the band steps one grid cell harder and each below it one
+cell easier (counted as `guided`); particles whose mean is inside the band move as usual.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ class CurriculumConfig:
     replay_size: int = 1000
     max_wait: int = 50                    # extra iterations an update may wait for n_traj per particle
     velocity_threshold: float = 0.2       # m/s, used by the caller's traversability
+    velocity_window_s: float = 1.0        # s, averaging window of the base velocity for the traversability
 
     def validate(self) -> None:
         if self.n_particle < 1 or self.n_traj < 1 or self.n_evaluate < 1:
@@ -76,7 +82,7 @@ class ParticleFilterCurriculum:
         self._assigned = np.zeros(P, dtype=np.int64)
         self._last_update = 0
         self.replay: collections.deque[tuple[int, ...]] = collections.deque(maxlen=self.cfg.replay_size)
-        self.counts = {"updates": 0, "replays": 0, "transitions": 0, "moves_considered": 0}
+        self.counts = {"updates": 0, "replays": 0, "transitions": 0, "guided": 0, "moves_considered": 0}
         self.history: list[dict[str, Any]] = []
         self._last_stats: dict[str, float] = {"desirable": float("nan"), "traversability": float("nan"),
                                               "records": 0.0}
@@ -106,21 +112,26 @@ class ParticleFilterCurriculum:
         self._window[tuple(int(i) for i in particles[slot])].append(float(traversability))
 
     # -- trainer side -----------------------------------------------------------------------------------
-    def _weights(self) -> tuple[np.ndarray, np.ndarray]:
+    def _weights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per particle: share of its trajectories with Tr in the band, trajectory count, mean Tr (nan: none)."""
         lo, hi = self.cfg.band
         counts = np.zeros(self.cfg.n_particle, dtype=np.int64)
         weights = np.full(self.cfg.n_particle, np.nan)
+        mean_tr = np.full(self.cfg.n_particle, np.nan)
         for i, p in enumerate(self.particles):
             tr = np.asarray(self._window.get(tuple(int(v) for v in p), []))
             counts[i] = tr.size
             if tr.size:
                 weights[i] = np.mean((tr >= lo) & (tr <= hi))
+                mean_tr[i] = tr.mean()
         known = ~np.isnan(weights)
         weights[~known] = weights[known].mean() if known.any() else 0.0   # unmeasured particles: neutral
-        return weights, counts
+        return weights, counts, mean_tr
 
-    def _neighbour(self, p: np.ndarray) -> np.ndarray | None:
-        moves = [(d, s) for d in range(len(p)) for s in (-1, 1) if 0 <= p[d] + s < self.sizes[d]]
+    def _neighbour(self, p: np.ndarray, direction: int = 0) -> np.ndarray | None:
+        """A random adjacent grid point; `direction` +1 / -1 restricts the step to harder / easier."""
+        steps = (-1, 1) if direction == 0 else (direction,)
+        moves = [(d, s) for d in range(len(p)) for s in steps if 0 <= p[d] + s < self.sizes[d]]
         if not moves:
             return None
         d, s = moves[int(self.rng.integers(len(moves)))]
@@ -134,7 +145,7 @@ class ParticleFilterCurriculum:
         waited = iteration - self._last_update
         if waited < self.cfg.n_evaluate or not self._window:
             return False
-        weights, counts = self._weights()
+        weights, counts, mean_tr = self._weights()
         if counts.min() < self.cfg.n_traj and waited < self.cfg.n_evaluate + self.cfg.max_wait:
             return False
         all_tr = np.concatenate([np.asarray(v) for v in self._window.values()])
@@ -145,16 +156,23 @@ class ParticleFilterCurriculum:
         self.history.append({"iteration": int(iteration), "values": self.param_values(), "weights": weights.copy(),
                              "counts": counts.copy()})
         P = self.cfg.n_particle
+        guide = np.zeros(P, dtype=np.int64)
         if weights.sum() > 0:        # systematic resampling in proportion to the weights
             cum = np.cumsum(weights / weights.sum())
             idx = np.minimum(np.searchsorted(cum, (self.rng.random() + np.arange(P)) / P), P - 1)
             self.replay.extend(tuple(int(v) for v in self.particles[i]) for i in idx if weights[i] > 0)
-        else:
-            idx = self.rng.integers(0, P, size=P)
+        else:                        # nothing desirable: step towards the band (see module docstring)
+            idx = np.arange(P)
+            guide = np.where(mean_tr > hi, 1, np.where(mean_tr < lo, -1, 0))
         new = self.particles[idx].copy()
         for i in range(P):
             self.counts["moves_considered"] += 1
-            if self.replay and self.rng.random() < self.cfg.p_replay:
+            if guide[i] != 0:
+                q = self._neighbour(new[i], int(guide[i]))
+                if q is not None:
+                    new[i] = q
+                    self.counts["guided"] += 1
+            elif self.replay and self.rng.random() < self.cfg.p_replay:
                 new[i] = self.replay[int(self.rng.integers(len(self.replay)))]
                 self.counts["replays"] += 1
             elif self.rng.random() < self.cfg.p_transition:
@@ -218,20 +236,30 @@ class ParticleFilterCurriculum:
         plt.close(fig)
 
     def state_dict(self) -> dict[str, Any]:
-        """Picklable state for checkpoints."""
-        return {"particles": self.particles.copy(), "generation": self.generation,
-                "generations": dict(self._generations), "replay": list(self.replay),
-                "last_update": self._last_update, "counts": dict(self.counts), "history": list(self.history),
+        """Plain-Python state (lists, ints, floats; JSON-serialisable) for checkpoints."""
+        return {"particles": self.particles.tolist(), "generation": self.generation,
+                "generations": [[g, p.tolist()] for g, p in self._generations.items()],
+                "replay": [list(r) for r in self.replay], "last_update": int(self._last_update),
+                "counts": dict(self.counts),
+                "history": [{"iteration": h["iteration"], "values": h["values"].tolist(),
+                             "weights": h["weights"].tolist(), "counts": h["counts"].tolist()} for h in self.history],
                 "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.particles = np.asarray(state["particles"]).copy()
+        """Restore `state_dict()` output (e.g. on resume); the current window of measurements restarts."""
+        particles = np.asarray(state["particles"], dtype=np.int64).reshape(self.cfg.n_particle, len(self.names))
+        if (particles < 0).any() or (particles >= self.sizes).any():
+            raise ValueError(f"curriculum state for '{self.spec}' does not fit its parameter grid {self.sizes.tolist()}")
+        self.particles = particles
         self.generation = int(state["generation"])
-        self._generations = collections.OrderedDict(sorted(state["generations"].items()))
-        self.replay = collections.deque(state["replay"], maxlen=self.cfg.replay_size)
-        self._last_update = state["last_update"]
-        self.counts = dict(state["counts"])
-        self.history = list(state["history"])
+        self._generations = collections.OrderedDict(
+            (int(g), np.asarray(p, dtype=np.int64).reshape(particles.shape)) for g, p in state["generations"])
+        self.replay = collections.deque((tuple(int(v) for v in r) for r in state["replay"]), maxlen=self.cfg.replay_size)
+        self._last_update = int(state["last_update"])
+        self.counts.update({k: int(v) for k, v in state["counts"].items()})
+        self.history = [{"iteration": int(h["iteration"]), "values": np.asarray(h["values"], dtype=np.float64),
+                         "weights": np.asarray(h["weights"], dtype=np.float64),
+                         "counts": np.asarray(h["counts"], dtype=np.int64)} for h in state["history"]]
         self.rng.bit_generator.state = state["rng"]
         self._window = collections.defaultdict(list)
         self._assigned = np.zeros(self.cfg.n_particle, dtype=np.int64)
