@@ -13,6 +13,8 @@ import numpy as np
 import threadpoolctl
 
 TorqueFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+ChunkTorqueFn = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
+"""(chunk index, that chunk's qpos rows, qvel rows) -> its ctrl rows."""
 """(qpos (N, nq), qvel (N, nv)) → ctrl (N, nu), evaluated once per physics step for all envs."""
 
 
@@ -93,6 +95,44 @@ class BatchedSim:
                 self.record.append(self.ctrl.copy())
             last = s == substeps - 1
             self.run_chunks(lambda envs: self._step_chunk(envs, last))
+        self.actuator_force[:] = self.ctrl
+        self._check_divergence(substeps)
+
+    @property
+    def chunks(self) -> list[range]:
+        """The contiguous env ranges each thread steps (chunk 0 in the calling thread)."""
+        return list(self._chunks)
+
+    def _step_chunk_actuated(self, k: int, torque_fn: ChunkTorqueFn, substeps: int,
+                             record: list[np.ndarray] | None) -> None:
+        envs = self._chunks[k]
+        rows = slice(envs.start, envs.stop)
+        qpos, qvel, models, datas = self.qpos, self.qvel, self.models, self.datas
+        ctrl_v, qpos_v, qvel_v = self._ctrl_v, self._qpos_v, self._qvel_v
+        for s in range(substeps):
+            ctrl = torque_fn(k, qpos[rows], qvel[rows])
+            self.ctrl[rows] = ctrl
+            if record is not None:
+                record[s][rows] = ctrl
+            for j, i in enumerate(envs):
+                ctrl_v[i][:] = ctrl[j]
+                mujoco.mj_step(models[i], datas[i])
+                qpos[i] = qpos_v[i]
+                qvel[i] = qvel_v[i]
+        self._gather_slow(envs)
+
+    def step_in_chunks(self, torque_fn: ChunkTorqueFn, substeps: int) -> None:
+        """Advance all envs by `substeps` physics steps, each thread evaluating `torque_fn(k, qpos, qvel)` for
+        its own chunk k (rows of `chunks[k]`) before each of its physics steps: no barrier between substeps.
+        `torque_fn` must only touch chunk k's state (e.g. a `ChunkedActuator` part)."""
+        record = [np.empty_like(self.ctrl) for _ in range(substeps)] if self.record is not None else None
+        futures = [self._pool.submit(self._step_chunk_actuated, k, torque_fn, substeps, record)
+                   for k in range(1, len(self._chunks))] if self._pool is not None else []
+        self._step_chunk_actuated(0, torque_fn, substeps, record)
+        for f in futures:
+            f.result()
+        if record is not None:
+            self.record.extend(record)
         self.actuator_force[:] = self.ctrl
         self._check_divergence(substeps)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import mujoco
+import pytest
 import numpy as np
 import torch
 
@@ -118,3 +119,42 @@ def test_native_pd_matches_numpy_pd(anymal):
     assert np.abs(numpy_sim.actuator_force - native_sim.actuator_force).max() < 1e-3
     numpy_sim.close()
     native_sim.close()
+
+
+@pytest.mark.parametrize("kind", ["sea", "net"])
+def test_in_thread_actuators_match_the_main_thread_path(anymal, kind):
+    """step_in_chunks (each physics thread evaluates its chunk's actuator before each of its mj_steps) gives
+    bit-identical states to step() (the whole batch's torques in the main thread, a barrier per substep)."""
+    from legged_lbc import REPO_ROOT
+    from legged_lbc.actuators import ActuatorConfig, make_actuator
+    from legged_lbc.actuators.chunked import ChunkedActuator
+
+    robot, n = anymal, 10
+    path = str(REPO_ROOT / "export/anymal_c/actuators/sea_fit.pt") if kind == "net" else ""
+    qpos, qvel = _standing_states(robot, n, np.random.default_rng(3))
+    targets = robot.default_joint_pos + np.random.default_rng(4).uniform(-0.3, 0.3, (n, 12))
+    finals = []
+    for in_threads in (False, True):
+        sim = BatchedSim(robot.model, n, num_threads=2)
+        sim.set_state(np.arange(n), qpos, qvel)
+        act = ChunkedActuator(lambda m: make_actuator(ActuatorConfig(kind, path), m, 12, robot.model.opt.timestep,
+                                                      np.full(12, 200.0), np.full(12, 5.0), robot.effort_limit),
+                              sim.chunks)
+        act.reset(np.array([0, 7]))
+
+        def ctrl_of(tau):
+            ctrl = np.empty_like(tau)
+            ctrl[:, robot.ctrl_idx] = tau
+            return ctrl
+        for _ in range(25):
+            if in_threads:
+                sim.step_in_chunks(lambda k, qp, qv: ctrl_of(act.compute_torque_chunk(
+                    k, targets[sim.chunks[k].start:sim.chunks[k].stop], qp[:, robot.qpos_idx], qv[:, robot.qvel_idx])), 4)
+            else:
+                sim.step(lambda qp, qv: ctrl_of(act.compute_torque(targets, qp[:, robot.qpos_idx],
+                                                                   qv[:, robot.qvel_idx])), 4)
+        finals.append((sim.qpos.copy(), sim.qvel.copy(), sim.actuator_force.copy()))
+        sim.close()
+    for a, b in zip(*finals):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(finals[0][1]).max() > 0.1      # the joints actually moved
