@@ -201,7 +201,6 @@ class ActuatorDataCollector:
         self.mass = float(mujoco.mj_getTotalmass(r.model))
         self.clearance = _foot_clearance(r)
         self.base_adr = r.body_contact_adr["base"]
-        self._xfrc = [d.xfrc_applied for d in self.sim.datas]
         self.now = np.zeros(n)
         self.episode = np.arange(n)
         self.next_episode = n
@@ -323,8 +322,7 @@ class ActuatorDataCollector:
             feet[..., 2] += self.stance_dz[:, None]
             self.q_target = np.clip(self.kin.inverse(feet), lower, upper)
             wrench = self._wrench()
-            for i in range(n):
-                self._xfrc[i][self.base_id] = wrench[i]
+            self.sim.xfrc[:, self.base_id] = wrench
             seg[s] = self.episode
             contact[s] = self.sim.sensordata[:, fa] > 0
             self.sim.step(torque_fn, 1)

@@ -19,7 +19,6 @@ from tensordict import TensorDict
 
 from legged_lbc.actions import ActionStage
 from legged_lbc.actuators import make_actuator
-from legged_lbc.actuators.chunked import ChunkedActuator
 from legged_lbc.commands import CommandSampler
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.math3d import yaw_of, yaw_quat
@@ -65,9 +64,7 @@ class LeggedEnv(VecEnv):
         n = cfg.num_envs
         kp = np.full(12, self.robot.cfg.kp)
         kd = np.full(12, self.robot.cfg.kd)
-        self.actuator = ChunkedActuator(
-            lambda m: make_actuator(cfg.actuator, m, 12, cfg.sim.timestep, kp, kd, self.robot.effort_limit),
-            self.sim.chunks)
+        self.actuator = make_actuator(cfg.actuator, n, 12, cfg.sim.timestep, kp, kd, self.robot.effort_limit)
         self.commands = CommandSampler(cfg.commands, n, self.dt, self.rng)
         if self.terrain_stage is not None and self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
@@ -106,7 +103,7 @@ class LeggedEnv(VecEnv):
             targets[:, self.robot.ctrl_idx] = self.joint_targets
             self.sim.step_native(targets, self.cfg.decimation)
         else:
-            self.sim.step_in_chunks(self._chunk_torque, self.cfg.decimation)
+            self.sim.step(self._torque, self.cfg.decimation)
         self._read_state()
         self.obs_builder.update_history(self._measured_q(), self.state.qd, self.joint_targets)
         self._ep_len += 1
@@ -140,13 +137,11 @@ class LeggedEnv(VecEnv):
         return self._obs, torch.from_numpy(reward.astype(np.float32)), torch.from_numpy(done), extras
 
     # ------------------------------------------------------------------ stages
-    def _chunk_torque(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-        """ctrl rows of physics-thread chunk k (runs in that thread, before each of its physics steps)."""
-        rows = slice(self.sim.chunks[k].start, self.sim.chunks[k].stop)
-        tau = self.actuator.compute_torque_chunk(k, self.joint_targets[rows], qpos[:, self.robot.qpos_idx],
-                                                 qvel[:, self.robot.qvel_idx])
+    def _torque(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        tau = self.actuator.compute_torque(self.joint_targets, qpos[:, self.robot.qpos_idx],
+                                           qvel[:, self.robot.qvel_idx])
         if self.randomizer.motor_scale is not None:
-            tau = tau * self.randomizer.motor_scale[rows]
+            tau = tau * self.randomizer.motor_scale
         ctrl = np.empty_like(tau)
         ctrl[:, self.robot.ctrl_idx] = tau
         return ctrl

@@ -1,21 +1,30 @@
-"""Batched MuJoCo physics: N environments, each with its own MjData (and optionally its own MjModel),
-stepped by a persistent thread pool. `mj_step` releases the GIL, so the threads run the physics in
-parallel; everything else works on batched arrays gathered once per physics step.
+"""Batched MuJoCo physics: N environments stepped by `mujoco.rollout` on a persistent C++ thread pool.
+
+The batch's physics state lives in arrays (`state`, `qpos`, `qvel`, `sensordata`, `warmstart`, `xfrc`); one
+`rollout` call steps all envs without taking the GIL, so numpy work in the main thread (actuator nets,
+observations) never stalls the physics threads. Measured here (2 cores, 256 ANYmal envs): a Python thread
+pool that called `mj_step` per env lost 25-40 % of the physics to GIL hand-offs as soon as the main thread
+did numpy work between physics steps (an actuator net), because numpy holds the GIL for these small arrays.
+
+Each env still owns an `MjData` (`datas[i]`), used for resets (`set_state`), model edits and rendering; it is
+current after `set_state` and after `sync`. Between rollout calls the solver warm start is carried as
+qacc ≈ Δqvel / dt of the last physics step (exact for the Euler integrator without joint damping up to
+rounding), so consecutive calls behave like one continuous simulation.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import mujoco
 import numpy as np
 import threadpoolctl
+from mujoco import rollout
 
 TorqueFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
-ChunkTorqueFn = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
-"""(chunk index, that chunk's qpos rows, qvel rows) -> its ctrl rows."""
 """(qpos (N, nq), qvel (N, nv)) → ctrl (N, nu), evaluated once per physics step for all envs."""
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
 
 
 def default_num_threads() -> int:
@@ -26,7 +35,7 @@ def default_num_threads() -> int:
 
 
 class BatchedSim:
-    """Steps `num_envs` copies of one model; state lives in batched arrays `qpos`, `qvel`, `sensordata`."""
+    """Steps `num_envs` copies of one model (optionally one MjModel per env, same sizes)."""
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, num_threads: int | None = None,
                  separate_models: bool = False) -> None:
@@ -37,127 +46,104 @@ class BatchedSim:
         self.num_threads = max(1, min(num_threads or default_num_threads(), num_envs))
         # BLAS worker threads spin after each call and steal the cores the physics threads need.
         threadpoolctl.threadpool_limits(1, user_api="blas")
-        bounds = np.linspace(0, num_envs, self.num_threads + 1).astype(int)
-        self._chunks = [range(bounds[i], bounds[i + 1]) for i in range(self.num_threads)]
-        # The calling thread steps the first chunk itself; the pool steps the others.
-        self._pool = ThreadPoolExecutor(self.num_threads - 1) if self.num_threads > 1 else None
-        self.qpos = np.zeros((num_envs, model.nq))
-        self.qvel = np.zeros((num_envs, model.nv))
+        self._rollout = rollout.Rollout(nthread=self.num_threads if self.num_threads > 1 else 0)
+        self._scratch = [mujoco.MjData(model) for _ in range(self.num_threads)]
+        nq, nv, nu = model.nq, model.nv, model.nu
+        self.nstate = mujoco.mj_stateSize(model, STATE_SPEC)
+        self._qpos_cols = slice(1, 1 + nq)           # FULLPHYSICS layout: time, qpos, qvel, act, ...
+        self._qvel_cols = slice(1 + nq, 1 + nq + nv)
+        self.state = np.zeros((num_envs, self.nstate))
+        self.qpos = np.zeros((num_envs, nq))
+        self.qvel = np.zeros((num_envs, nv))
         self.sensordata = np.zeros((num_envs, model.nsensordata))
+        self.warmstart = np.zeros((num_envs, nv))
+        self.xfrc = np.zeros((num_envs, model.nbody, 6))
+        """External wrenches on the bodies (world frame, at the CoM), held until changed."""
         self.diverged = np.zeros(num_envs, dtype=bool)
         """Set when an env's state went non-finite or MuJoCo reset it after a bad qacc/qpos/qvel."""
         self.time = np.zeros(num_envs)
         self._expected_time = np.zeros(num_envs)
-        self.ctrl = np.zeros((num_envs, model.nu))
-        # Views into each MjData, made once: attribute access on MjData costs more than the copy itself.
-        self._qpos_v = [d.qpos for d in self.datas]
-        self._qvel_v = [d.qvel for d in self.datas]
-        self._ctrl_v = [d.ctrl for d in self.datas]
-        self._sens_v = [d.sensordata for d in self.datas]
-        self._force_v = [d.actuator_force for d in self.datas]
-        self.actuator_force = np.zeros((num_envs, model.nu))
+        self.ctrl = np.zeros((num_envs, nu))
+        self.actuator_force = np.zeros((num_envs, nu))
         """Actuator forces of the last physics step (torques for the robot's joint actuators)."""
         self.record: list[np.ndarray] | None = None
-        """If a list, every physics step's ctrl (N, nu) is appended (used by the physics-limit benchmark)."""
+        """If a list, every physics step's control vector (N, nu + 6 nbody) is appended (benchmark replay)."""
+        self._control: dict[int, np.ndarray] = {}
+        self._out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        trn = model.actuator_trnid[:, 0]
+        self._act_qadr = model.jnt_qposadr[trn]
+        self._act_vadr = model.jnt_dofadr[trn]
         self.gather()
 
     # ------------------------------------------------------------------ stepping
-    def _step_chunk(self, envs: range, gather_sensors: bool) -> None:
-        ctrl, qpos, qvel, models, datas = self.ctrl, self.qpos, self.qvel, self.models, self.datas
-        ctrl_v, qpos_v, qvel_v = self._ctrl_v, self._qpos_v, self._qvel_v
-        for i in envs:
-            ctrl_v[i][:] = ctrl[i]
-            mujoco.mj_step(models[i], datas[i])
-            qpos[i] = qpos_v[i]
-            qvel[i] = qvel_v[i]
-        if gather_sensors:
-            self._gather_slow(envs)
+    def _buffers(self, nstep: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if nstep not in self._control:
+            n, m = self.num_envs, self.model
+            self._control[nstep] = np.zeros((n, nstep, m.nu + 6 * m.nbody))
+            self._out[nstep] = (np.zeros((n, nstep, self.nstate)), np.zeros((n, nstep, m.nsensordata)))
+        return (self._control[nstep], *self._out[nstep])
 
-    def _gather_slow(self, envs: range) -> None:
-        """Per-policy-step extras: sensor data and simulation time."""
-        sens, sens_v, datas, times = self.sensordata, self._sens_v, self.datas, self.time
-        for i in envs:
-            sens[i] = sens_v[i]
-            times[i] = datas[i].time
-
-    def run_chunks(self, fn: Callable[[range], None]) -> None:
-        """Call fn(envs) for each thread's contiguous chunk of env indices, in parallel."""
-        futures = [self._pool.submit(fn, c) for c in self._chunks[1:]] if self._pool is not None else []
-        fn(self._chunks[0])
-        for f in futures:
-            f.result()
+    def _rollout_steps(self, control: np.ndarray, nstep: int) -> np.ndarray:
+        """Run `nstep` physics steps from `state`; returns the states (N, nstep, nstate) and updates the batch."""
+        _, states, sens = self._buffers(nstep)
+        control[:, :, self.model.nu:] = self.xfrc.reshape(self.num_envs, 1, -1)
+        if self.record is not None:
+            self.record.extend(control[:, s].copy() for s in range(nstep))
+        self._rollout.rollout(self.models, self._scratch, self.state, control, control_spec=CONTROL_SPEC,
+                              skip_checks=True, nstep=nstep, initial_warmstart=self.warmstart, state=states,
+                              sensordata=sens)
+        before = states[:, -2, self._qvel_cols] if nstep > 1 else self.qvel
+        self.warmstart[:] = (states[:, -1, self._qvel_cols] - before) / self.model.opt.timestep
+        self.state[:] = states[:, -1]
+        self.qpos[:] = self.state[:, self._qpos_cols]
+        self.qvel[:] = self.state[:, self._qvel_cols]
+        self.sensordata[:] = sens[:, -1]
+        self.time[:] = self.state[:, 0]
+        return states
 
     def step(self, torque_fn: TorqueFn, substeps: int) -> None:
         """Advance all envs by `substeps` physics steps; torques are recomputed before every one."""
-        for s in range(substeps):
-            self.ctrl[:] = torque_fn(self.qpos, self.qvel)
-            if self.record is not None:
-                self.record.append(self.ctrl.copy())
-            last = s == substeps - 1
-            self.run_chunks(lambda envs: self._step_chunk(envs, last))
-        self.actuator_force[:] = self.ctrl
-        self._check_divergence(substeps)
-
-    @property
-    def chunks(self) -> list[range]:
-        """The contiguous env ranges each thread steps (chunk 0 in the calling thread)."""
-        return list(self._chunks)
-
-    def _step_chunk_actuated(self, k: int, torque_fn: ChunkTorqueFn, substeps: int,
-                             record: list[np.ndarray] | None) -> None:
-        envs = self._chunks[k]
-        rows = slice(envs.start, envs.stop)
-        qpos, qvel, models, datas = self.qpos, self.qvel, self.models, self.datas
-        ctrl_v, qpos_v, qvel_v = self._ctrl_v, self._qpos_v, self._qvel_v
-        for s in range(substeps):
-            ctrl = torque_fn(k, qpos[rows], qvel[rows])
-            self.ctrl[rows] = ctrl
-            if record is not None:
-                record[s][rows] = ctrl
-            for j, i in enumerate(envs):
-                ctrl_v[i][:] = ctrl[j]
-                mujoco.mj_step(models[i], datas[i])
-                qpos[i] = qpos_v[i]
-                qvel[i] = qvel_v[i]
-        self._gather_slow(envs)
-
-    def step_in_chunks(self, torque_fn: ChunkTorqueFn, substeps: int) -> None:
-        """Advance all envs by `substeps` physics steps, each thread evaluating `torque_fn(k, qpos, qvel)` for
-        its own chunk k (rows of `chunks[k]`) before each of its physics steps: no barrier between substeps.
-        `torque_fn` must only touch chunk k's state (e.g. a `ChunkedActuator` part)."""
-        record = [np.empty_like(self.ctrl) for _ in range(substeps)] if self.record is not None else None
-        futures = [self._pool.submit(self._step_chunk_actuated, k, torque_fn, substeps, record)
-                   for k in range(1, len(self._chunks))] if self._pool is not None else []
-        self._step_chunk_actuated(0, torque_fn, substeps, record)
-        for f in futures:
-            f.result()
-        if record is not None:
-            self.record.extend(record)
-        self.actuator_force[:] = self.ctrl
-        self._check_divergence(substeps)
-
-    def _step_chunk_native(self, envs: range, substeps: int) -> None:
-        ctrl, qpos, qvel, models, datas = self.ctrl, self.qpos, self.qvel, self.models, self.datas
-        ctrl_v, qpos_v, qvel_v, force_v = self._ctrl_v, self._qpos_v, self._qvel_v, self._force_v
-        for i in envs:
-            ctrl_v[i][:] = ctrl[i]
+        control = self._buffers(1)[0]
         for _ in range(substeps):
-            for i in envs:
-                mujoco.mj_step(models[i], datas[i])
-        for i in envs:
-            qpos[i] = qpos_v[i]
-            qvel[i] = qvel_v[i]
-            self.actuator_force[i] = force_v[i]
-        self._gather_slow(envs)
+            self.ctrl[:] = torque_fn(self.qpos, self.qvel)
+            control[:, 0, :self.model.nu] = self.ctrl
+            self._rollout_steps(control, 1)
+        self.actuator_force[:] = self.ctrl
+        self._check_divergence(substeps)
 
     def step_native(self, ctrl: np.ndarray, substeps: int) -> None:
         """Advance all envs by `substeps` physics steps with a fixed `ctrl` (N, nu), for actuators that MuJoCo
         evaluates itself every physics step (position servos); `actuator_force` holds the applied forces."""
         self.ctrl[:] = ctrl
-        if self.record is not None:
-            self.record.extend(self.ctrl.copy() for _ in range(substeps))
-        self.run_chunks(lambda envs: self._step_chunk_native(envs, substeps))
+        control = self._buffers(substeps)[0]
+        control[:, :, :self.model.nu] = self.ctrl[:, None]
+        last_start = self.state.copy() if substeps == 1 else None
+        states = self._rollout_steps(control, substeps)
+        self.actuator_force[:] = self._servo_force(last_start if last_start is not None else states[:, -2])
         self._check_divergence(substeps)
+
+    def _servo_force(self, state: np.ndarray) -> np.ndarray:
+        """Forces of fixed-gain / affine-bias actuators at `state` (N, nstate), as MuJoCo computes them."""
+        m = self.model
+        q = state[:, self._qpos_cols][:, self._act_qadr]
+        qd = state[:, self._qvel_cols][:, self._act_vadr]
+        force = m.actuator_gainprm[:, 0] * self.ctrl + m.actuator_biasprm[:, 0] + m.actuator_biasprm[:, 1] * q \
+            + m.actuator_biasprm[:, 2] * qd
+        lo, hi = m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1]
+        limited = m.actuator_forcelimited.astype(bool)
+        return np.where(limited, np.clip(force, lo, hi), force)
+
+    def replay(self, initial_state: np.ndarray, initial_warmstart: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """Bare physics: roll every env out from `initial_state` through `controls` (T, N, nu + 6 nbody) in one
+        call (the physics limit of the benchmark). Returns the final states; the batch state is unchanged."""
+        control = np.ascontiguousarray(np.swapaxes(controls, 0, 1))
+        T = control.shape[1]
+        states = np.zeros((self.num_envs, T, self.nstate))
+        sens = np.zeros((self.num_envs, T, self.model.nsensordata))
+        self._rollout.rollout(self.models, self._scratch, initial_state, control, control_spec=CONTROL_SPEC,
+                              skip_checks=True, nstep=T, initial_warmstart=initial_warmstart, state=states,
+                              sensordata=sens)
+        return states[:, -1].copy()
 
     def _check_divergence(self, substeps: int) -> None:
         self._expected_time += substeps * self.model.opt.timestep
@@ -168,13 +154,31 @@ class BatchedSim:
 
     # ------------------------------------------------------------------ state access
     def gather(self) -> None:
-        """Copy every env's MjData state into the batched arrays (after resets or external edits)."""
-        for i, d in enumerate(self.datas):
-            self.qpos[i] = d.qpos
-            self.qvel[i] = d.qvel
-            self.sensordata[i] = d.sensordata
-            self.actuator_force[i] = d.actuator_force
-            self.time[i] = self._expected_time[i] = d.time
+        """Read every env's MjData into the batch arrays (at construction, or after editing `datas`)."""
+        for i, (m, d) in enumerate(zip(self.models, self.datas)):
+            self._read_data(i, m, d)
+
+    def _read_data(self, i: int, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        mujoco.mj_getState(m, d, self.state[i], STATE_SPEC)
+        self.qpos[i] = d.qpos
+        self.qvel[i] = d.qvel
+        self.sensordata[i] = d.sensordata
+        self.warmstart[i] = d.qacc_warmstart
+        self.xfrc[i] = d.xfrc_applied
+        self.actuator_force[i] = d.actuator_force
+        self.time[i] = self._expected_time[i] = d.time
+
+    def sync(self, env_ids: np.ndarray | list[int] | None = None) -> None:
+        """Write the batch state of `env_ids` (default all) into their MjData and run mj_forward (rendering,
+        inspection): afterwards `datas[i]` shows env i as it is now."""
+        ids = range(self.num_envs) if env_ids is None else env_ids
+        for i in ids:
+            m, d = self.models[i], self.datas[i]
+            mujoco.mj_setState(m, d, self.state[i], STATE_SPEC)
+            d.ctrl[:] = self.ctrl[i]
+            d.xfrc_applied[:] = self.xfrc[i]
+            d.qacc_warmstart[:] = self.warmstart[i]
+            mujoco.mj_forward(m, d)
 
     def set_state(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Reset the given envs to (qpos, qvel) rows: clears their MjData and recomputes derived quantities."""
@@ -184,21 +188,17 @@ class BatchedSim:
             d.qpos[:] = qpos[k]
             d.qvel[:] = qvel[k]
             mujoco.mj_forward(m, d)
-            self.qpos[i] = d.qpos
-            self.qvel[i] = d.qvel
-            self.sensordata[i] = d.sensordata
-            self.time[i] = self._expected_time[i] = d.time
+            self._read_data(i, m, d)
         self.diverged[env_ids] = False
 
     def set_body_force(self, body_id: int, force: np.ndarray) -> None:
         """Apply a world-frame force (N, 3) at the CoM of `body_id` in every env (persists until changed)."""
-        for i, d in enumerate(self.datas):
-            d.xfrc_applied[body_id, :3] = force[i]
+        self.xfrc[:, body_id, :3] = force
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        if self._rollout is not None:
+            self._rollout.close()
+            self._rollout = None
 
     def __del__(self) -> None:
         self.close()

@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Benchmarks, measured side by side in one run.
 
-  sim   environment policy steps/s vs the physics limit (bare mj_step replaying the same controls
-        from the same initial states on the same threads) and their ratio.
+  sim   environment policy steps/s vs the physics limit (one bare mujoco.rollout call replaying the same
+        controls from the same initial states on the same threads) and their ratio.
   walk  train a flat-ground teacher from scratch and report the wall time to the walking criterion.
 
 Examples:
@@ -20,15 +20,11 @@ from pathlib import Path
 
 from legged_lbc import REPO_ROOT  # first: it sets up threading before torch loads (see legged_lbc/__init__.py)
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.training import TrainConfig
-
-STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-
 
 def _policy_fn(env: LeggedEnv, policy_path: str | None):
     if policy_path is None:
@@ -49,12 +45,9 @@ def bench_sim(args: argparse.Namespace) -> dict:
     for _ in range(args.warmup):
         obs, *_ = env.step(act(obs))
     sim = env.sim
-    size = mujoco.mj_stateSize(sim.model, STATE_SPEC)
     rounds = []
     for _ in range(args.rounds):  # env and physics limit alternate, so machine noise hits both alike
-        initial = np.zeros((env.num_envs, size))
-        for i, (m, d) in enumerate(zip(sim.models, sim.datas)):
-            mujoco.mj_getState(m, d, initial[i], STATE_SPEC)
+        initial, initial_ws = sim.state.copy(), sim.warmstart.copy()
         # Time the env (policy inference excluded), recording every physics step's controls.
         sim.record = []
         env_time = 0.0
@@ -64,32 +57,14 @@ def bench_sim(args: argparse.Namespace) -> dict:
                 t0 = time.perf_counter()
                 obs, *_ = env.step(a)
                 env_time += time.perf_counter() - t0
-        controls = np.stack(sim.record)  # (steps × substeps, N, nu)
+        controls = np.stack(sim.record)  # (steps × substeps, N, nu + 6 nbody)
         sim.record = None
-        final_env = sim.qpos.copy()
-        final = np.zeros((env.num_envs, size))
-        for i, (m, d) in enumerate(zip(sim.models, sim.datas)):
-            mujoco.mj_getState(m, d, final[i], STATE_SPEC)
-        # Physics limit: bare mj_step from the same states with the recorded controls, on the same threads.
-        for i, (m, d) in enumerate(zip(sim.models, sim.datas)):
-            mujoco.mj_setState(m, d, initial[i], STATE_SPEC)
-        ctrl_views = [d.ctrl for d in sim.datas]
-
-        def replay(envs: range) -> None:
-            models, datas = sim.models, sim.datas
-            for c in controls:
-                for i in envs:
-                    ctrl_views[i][:] = c[i]
-                    mujoco.mj_step(models[i], datas[i])
-
+        # Physics limit: one bare rollout of all envs from the same states through the same controls.
         t0 = time.perf_counter()
-        sim.run_chunks(replay)
+        final = sim.replay(initial, initial_ws, controls)
         limit_time = time.perf_counter() - t0
-        identical = float(np.mean(np.all(final_env == np.stack([d.qpos for d in sim.datas]), axis=1)))
-        for i, (m, d) in enumerate(zip(sim.models, sim.datas)):  # continue the env where it was
-            mujoco.mj_setState(m, d, final[i], STATE_SPEC)
-        sim.gather()
-        rounds.append((env_time, limit_time, identical))
+        gap = np.abs(final[:, 1:1 + sim.model.nq] - sim.qpos).max(axis=1)
+        rounds.append((env_time, limit_time, float(np.mean(gap < 1e-6))))
     n_steps = env.num_envs * args.steps
     ratios = [lim / e for e, lim, _ in rounds]
     k = int(np.argsort(ratios)[len(ratios) // 2])  # the median round
@@ -104,9 +79,9 @@ def bench_sim(args: argparse.Namespace) -> dict:
         "policy_steps": args.steps,
         "terrain": args.terrain,
         "ratio_per_round": ratios,
-        "replay_identical_share": identical,
-        "note": "median of alternating rounds; replay_identical_share: envs whose bare replay ended "
-                "bit-identical to the env run (envs reset during the round differ)",
+        "replay_match_share": identical,
+        "note": "median of alternating rounds; replay_match_share: envs whose bare replay ended within 1e-6 "
+                "of the env run (envs reset during the round differ)",
     }
     env.close()
     return out

@@ -49,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     writer = imageio.get_writer(args.video, fps=fps, codec="libx264", quality=7, macro_block_size=8)
 
     def frame(e: LeggedEnv) -> None:
+        e.sim.sync([0])      # the batch state into env 0's MjData
         renderer.update_scene(data, cam)
         writer.append_data(renderer.render())
 

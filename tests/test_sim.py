@@ -55,17 +55,24 @@ def test_pd_stands_for_5s_without_sinking(anymal):
     sim.close()
 
 
-def test_batched_stepping_is_bit_identical_to_serial(anymal):
+def test_batched_stepping_matches_serial_mj_step(anymal):
+    """Rollout stepping (2 threads, warm start carried between calls) is bit-identical to 1 thread and
+    matches a plain serial mj_step loop within 1e-9 after 30 physics steps."""
     m, n, rng = anymal.model, 12, np.random.default_rng(1)
     qpos, qvel = _standing_states(anymal, n, rng)
     qpos[:, anymal.qpos_idx] += rng.uniform(-0.2, 0.2, (n, 12))
     qvel[:, :6] = rng.normal(0, 0.3, (n, 6))
     ctrls = rng.uniform(-40, 40, (30, n, m.nu))
-    sim = BatchedSim(m, n, num_threads=2)
-    sim.set_state(np.arange(n), qpos, qvel)
-    k = iter(range(len(ctrls)))
-    for _ in range(10):
-        sim.step(lambda qp, qv: ctrls[next(k)], 3)
+    finals = []
+    for threads in (2, 1):
+        sim = BatchedSim(m, n, num_threads=threads)
+        sim.set_state(np.arange(n), qpos, qvel)
+        k = iter(range(len(ctrls)))
+        for _ in range(10):
+            sim.step(lambda qp, qv: ctrls[next(k)], 3)
+        finals.append(np.concatenate([sim.qpos, sim.qvel], axis=1))
+        sim.close()
+    assert np.array_equal(finals[0], finals[1])
     serial = []
     for i in range(n):
         d = mujoco.MjData(m)
@@ -75,8 +82,8 @@ def test_batched_stepping_is_bit_identical_to_serial(anymal):
             d.ctrl[:] = c[i]
             mujoco.mj_step(m, d)
         serial.append(np.concatenate([d.qpos, d.qvel]))
-    assert np.array_equal(np.concatenate([sim.qpos, sim.qvel], axis=1), np.array(serial))
-    sim.close()
+    assert np.abs(finals[0] - np.array(serial)).max() < 1e-9
+    assert np.abs(finals[0] - np.concatenate([qpos, qvel], axis=1)).max() > 0.01     # it moved
 
 
 def test_diverging_env_is_reset_and_counted():
@@ -85,8 +92,10 @@ def test_diverging_env_is_reset_and_counted():
     zero = torch.zeros(4, env.num_actions)
     for _ in range(5):
         env.step(zero)
+    env.sim.sync([2])
     env.sim.datas[2].qvel[:] = 1e30  # inject a blow-up: MuJoCo flags bad qvel/qacc
     env.sim.datas[2].qpos[7] = np.nan
+    env.sim.gather()
     obs, _, dones, extras = env.step(zero)
     assert dones[2] and not dones[[0, 1, 3]].any()
     assert extras["log"]["/sim/diverged_total"] == 1.0
@@ -119,42 +128,3 @@ def test_native_pd_matches_numpy_pd(anymal):
     assert np.abs(numpy_sim.actuator_force - native_sim.actuator_force).max() < 1e-3
     numpy_sim.close()
     native_sim.close()
-
-
-@pytest.mark.parametrize("kind", ["sea", "net"])
-def test_in_thread_actuators_match_the_main_thread_path(anymal, kind):
-    """step_in_chunks (each physics thread evaluates its chunk's actuator before each of its mj_steps) gives
-    bit-identical states to step() (the whole batch's torques in the main thread, a barrier per substep)."""
-    from legged_lbc import REPO_ROOT
-    from legged_lbc.actuators import ActuatorConfig, make_actuator
-    from legged_lbc.actuators.chunked import ChunkedActuator
-
-    robot, n = anymal, 10
-    path = str(REPO_ROOT / "export/anymal_c/actuators/sea_fit.pt") if kind == "net" else ""
-    qpos, qvel = _standing_states(robot, n, np.random.default_rng(3))
-    targets = robot.default_joint_pos + np.random.default_rng(4).uniform(-0.3, 0.3, (n, 12))
-    finals = []
-    for in_threads in (False, True):
-        sim = BatchedSim(robot.model, n, num_threads=2)
-        sim.set_state(np.arange(n), qpos, qvel)
-        act = ChunkedActuator(lambda m: make_actuator(ActuatorConfig(kind, path), m, 12, robot.model.opt.timestep,
-                                                      np.full(12, 200.0), np.full(12, 5.0), robot.effort_limit),
-                              sim.chunks)
-        act.reset(np.array([0, 7]))
-
-        def ctrl_of(tau):
-            ctrl = np.empty_like(tau)
-            ctrl[:, robot.ctrl_idx] = tau
-            return ctrl
-        for _ in range(25):
-            if in_threads:
-                sim.step_in_chunks(lambda k, qp, qv: ctrl_of(act.compute_torque_chunk(
-                    k, targets[sim.chunks[k].start:sim.chunks[k].stop], qp[:, robot.qpos_idx], qv[:, robot.qvel_idx])), 4)
-            else:
-                sim.step(lambda qp, qv: ctrl_of(act.compute_torque(targets, qp[:, robot.qpos_idx],
-                                                                   qv[:, robot.qvel_idx])), 4)
-        finals.append((sim.qpos.copy(), sim.qvel.copy(), sim.actuator_force.copy()))
-        sim.close()
-    for a, b in zip(*finals):
-        np.testing.assert_array_equal(a, b)
-    assert np.abs(finals[0][1]).max() > 0.1      # the joints actually moved

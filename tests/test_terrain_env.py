@@ -199,6 +199,7 @@ def test_pushes_appear_in_external_force():
     f = env.external_force.copy()
     np.testing.assert_allclose(np.linalg.norm(f[:, :2], axis=1), 100.0)
     np.testing.assert_allclose(obs["privileged"][:, EXT_FORCE].numpy() * 100.0, f, rtol=1e-5)
+    env.sim.sync()
     for i, d in enumerate(env.sim.datas):
         np.testing.assert_allclose(d.xfrc_applied[env.randomizer.base_id, :3], f[i])
     on = []
