@@ -309,3 +309,19 @@ def test_heightfield_terrain_adapter() -> None:
     ref = HeightfieldTerrain.from_tiles(tiles[:2] + [G.flat(rng(), tile_size=2.0, cell_size=0.1)])
     np.testing.assert_allclose(terrain.height_at(xy), ref.height_at(xy))
     np.testing.assert_allclose(terrain.normal_at(xy)[2], np.broadcast_to([0, 0, 1.0], (5, 3)))
+
+
+def test_difficulty_sweeps_span_each_range_and_include_the_targets(tmp_path):
+    from legged_lbc.difficulty import SWEEPS, markdown_table, plot_sweeps
+
+    ends = {"hills": (0.2, 3.0), "steps": (0.05, 0.3), "stairs_up": (0.02, 0.2), "stairs_down": (0.02, 0.2)}
+    for name, sweep in SWEEPS.items():
+        vals = sweep.values(6)
+        assert vals[0] == pytest.approx(ends[name][0]) and vals[-1] == pytest.approx(ends[name][1])
+        assert sweep.target in vals and len(vals) >= 6
+        TerrainSpec.parse(sweep.spec(vals[-1]))          # every point is a valid spec
+    rows = [{"sweep": "steps", "terrain": "steps:width=0.3,height=0.1", "param": "height", "value": v,
+             "success_rate": 1.0 - v, "fall_rate": v, "mean_progress_m": 3.0} for v in (0.05, 0.1, 0.3)]
+    assert markdown_table(rows).count("\n") == 4
+    plot_sweeps(rows, tmp_path / "s.png")
+    assert (tmp_path / "s.png").stat().st_size > 1000
