@@ -200,6 +200,8 @@ def _add_visual_style(spec: mujoco.MjSpec) -> None:
     spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
                      rgb1=[0.2, 0.3, 0.4], rgb2=[0.1, 0.15, 0.2], width=512, height=512)
     spec.add_material(name="grid", textures=["", "grid"], texrepeat=[1, 1], texuniform=True, reflectance=0.1)
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=[0.45, 0.6, 0.8], rgb2=[0.05, 0.05, 0.1], width=256, height=256)
     for geom in [g for b in spec.bodies for g in b.geoms]:
         if geom.name.startswith("base"):
             geom.rgba = [0.25, 0.25, 0.28, 1.0]

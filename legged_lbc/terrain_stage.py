@@ -109,6 +109,7 @@ class TerrainStage:
     def add_to_spec(self, spec: mujoco.MjSpec) -> None:
         """Add the hfield asset and its world geom (flat until the first reset)."""
         add_heightfield(spec, self.base_tile, HFIELD)
+        spec.geom(HFIELD).material = "grid"     # the checker of robot.py's visual style (rendering only)
 
     def bind(self, model: mujoco.MjModel) -> None:
         self.hfield_id = model.hfield(HFIELD).id

@@ -1,9 +1,11 @@
 #!/usr/bin/env python
 """Play a policy headless and write an H.264 MP4 with a camera that tracks the robot.
 
-Example:
+Examples:
   MUJOCO_GL=egl python scripts/play.py --policy export/anymal_c/teacher_flat.pt --seconds 10 \\
       --video walk.mp4 --command 0.6,0,0
+  python scripts/play.py --policy export/anymal_c/teacher_rough.pt --terrain stairs:step_height=0.12 \\
+      --video stairs.mp4
 """
 
 from __future__ import annotations
@@ -18,15 +20,18 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import imageio.v2 as imageio  # noqa: E402
 import mujoco  # noqa: E402
 
+from legged_lbc.config import ConfigError  # noqa: E402
 from legged_lbc.env import LeggedEnv  # noqa: E402
 from legged_lbc.evaluation import eval_env_config, evaluate, parse_command  # noqa: E402
 from legged_lbc.policy import checkpoint_train_config, load_policy  # noqa: E402
+from legged_lbc.terrain_stage import parse_terrain  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True, help="teacher checkpoint (.pt)")
-    parser.add_argument("--terrain", default="flat")
+    parser.add_argument("--terrain", default="flat", help="flat or one terrain spec TYPE[:key=value,...] "
+                        "(as in evaluate.py; on terrain the default command is 0.6 m/s forward)")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--video", required=True, help="output .mp4")
     parser.add_argument("--command", help="fixed command vx,vy,wz (default: drawn every 5 s)")
@@ -34,10 +39,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     args = parser.parse_args(argv)
-    if args.terrain != "flat":
-        raise SystemExit(f"terrain '{args.terrain}' is not available yet; valid: ['flat']")
-    cfg = checkpoint_train_config(args.policy)
-    env = LeggedEnv(eval_env_config(cfg.env, 1, args.seconds, args.seed))
+    try:
+        if args.terrain.strip() != "flat":
+            specs, is_curriculum = parse_terrain(args.terrain)
+            if is_curriculum or len(specs) != 1:
+                raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {args.terrain!r}")
+        cfg = checkpoint_train_config(args.policy)
+        env = LeggedEnv(eval_env_config(cfg.env, 1, args.seconds, args.seed, terrain=args.terrain))
+    except (ConfigError, ValueError) as exc:
+        parser.error(str(exc))
     policy = load_policy(args.policy, env)
     model, data = env.sim.models[0], env.sim.datas[0]
     renderer = mujoco.Renderer(model, args.height, args.width)
@@ -48,8 +58,14 @@ def main(argv: list[str] | None = None) -> int:
     fps = round(1.0 / env.dt)
     writer = imageio.get_writer(args.video, fps=fps, codec="libx264", quality=7, macro_block_size=8)
 
+    shown_tile: list = [None]
+
     def frame(e: LeggedEnv) -> None:
         e.sim.sync([0])      # the batch state into env 0's MjData
+        tile = None if e.terrain_stage is None else e.terrain_stage.tiles[0]
+        if tile is not shown_tile[0]:   # a new heightfield tile (reset): upload it to the GPU
+            mujoco.mjr_uploadHField(model, renderer._mjr_context, e.terrain_stage.hfield_id)
+            shown_tile[0] = tile
         renderer.update_scene(data, cam)
         writer.append_data(renderer.render())
 

@@ -262,3 +262,21 @@ def test_bad_terrain_strings_give_clear_cli_errors(terrain, message, capsys):
         _evaluate_cli().main(["--policy", "missing.pt", "--terrain", terrain])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_play_renders_the_terrain_tile(tmp_path):
+    """play.py on stairs: the MP4 shows the heightfield (uploaded after the episode's tile was generated)."""
+    import importlib.util
+
+    import imageio.v2 as imageio
+
+    spec = importlib.util.spec_from_file_location("play", REPO_ROOT / "scripts" / "play.py")
+    play = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(play)
+    video = tmp_path / "stairs.mp4"
+    assert play.main(["--policy", str(REPO_ROOT / "export/anymal_c/teacher_flat.pt"), "--terrain",
+                      "stairs:step_height=0.2,step_width=0.5", "--seconds", "0.3", "--video", str(video),
+                      "--width", "160", "--height", "120"]) == 0
+    frames = np.stack(list(imageio.get_reader(video)))
+    assert frames.shape[0] >= 10 and frames.shape[1:3] == (120, 160)
+    assert frames.std() > 10          # not a blank image
