@@ -277,6 +277,6 @@ def test_play_renders_the_terrain_tile(tmp_path):
     assert play.main(["--policy", str(REPO_ROOT / "export/anymal_c/teacher_flat.pt"), "--terrain",
                       "stairs:step_height=0.2,step_width=0.5", "--seconds", "0.3", "--video", str(video),
                       "--width", "160", "--height", "120"]) == 0
-    frames = np.stack(list(imageio.get_reader(video)))
+    frames = np.stack([f for f in imageio.get_reader(video)])   # list() trips on its len() of inf
     assert frames.shape[0] >= 10 and frames.shape[1:3] == (120, 160)
     assert frames.std() > 10          # not a blank image
