@@ -187,13 +187,21 @@ class TeacherRunner(OnPolicyRunner):
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate
 
-    def shorten_normalizer_memory(self, samples: int) -> None:
-        """Let the observation normalizers forget all but `samples` worth of history (fine-tuning on new
-        terrain: a flat teacher's statistics of a constant height scan would otherwise take as many samples
-        as it was trained on to adapt)."""
+    def adapt_normalizers(self, samples: int) -> None:
+        """Prepare loaded observation normalizers for a new environment (fine-tuning):
+
+        - features that never varied in the old one (std < 1e-3: a flat teacher's terrain normals, thigh
+          contacts, friction, external force) get identity statistics; rsl_rl divides by std + 0.01, so a
+          friction of 0.6 instead of the constant 0.8 would enter as -20 (measured: the flat teacher then
+          stood still on a flat heightfield, progress 0.35 m in 10 s; with this, 2.7 m);
+        - the history is cut to `samples`, so the statistics follow the new data within a few iterations
+          instead of after as many samples as the old run saw.
+        """
         for model in (self.alg.actor, self.alg.critic):
             norm = getattr(model, "obs_normalizer", None)
             if isinstance(norm, EmpiricalNormalization):
+                const = norm._std < 1e-3
+                norm._mean[const], norm._var[const], norm._std[const] = 0.0, 1.0, 1.0
                 norm.count.fill_(min(int(norm.count), samples))
 
 
@@ -222,7 +230,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         print(f"resumed from {ckpt} at iteration {runner.current_learning_iteration}")
     elif init_from is not None:  # fine-tune: weights only, fresh optimizer and iteration count
         runner.load(str(init_from), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False})
-        runner.shorten_normalizer_memory(cfg.num_steps_per_env * env.num_envs)
+        runner.adapt_normalizers(cfg.num_steps_per_env * env.num_envs)
         runner.continue_learning_rate(str(init_from))
         print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g})")
     remaining = cfg.max_iterations - runner.current_learning_iteration
