@@ -83,3 +83,22 @@ def test_bad_checkpoints_are_refused_with_a_reason(tmp_path):
     with pytest.raises(CheckpointError, match=r"'policy' has size 120 in this config but 124"):
         load_policy(good, joint_env)
     joint_env.close()
+
+
+def test_fine_tuning_starts_gently_from_a_trained_teacher(tmp_path):
+    """init_from: the learning rate starts where a trained teacher's schedule settles (not 1e-3), features
+    that were constant in the old run get identity normalization, and the statistics' memory is cut to one
+    iteration of samples."""
+    from legged_lbc.training import FINETUNE_LEARNING_RATE, TeacherRunner
+
+    cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_flat.yaml",
+                      ["env.num_envs=2", "env.num_threads=1", "max_iterations=0"])
+    runner = train(cfg, tmp_path / "ft", init_from=REPO_ROOT / "export/anymal_c/teacher_flat.pt")
+    assert runner.alg.learning_rate == FINETUNE_LEARNING_RATE
+    norm = runner.alg.actor.obs_normalizer
+    assert int(norm.count) == cfg.num_steps_per_env * 2
+    shipped = torch.load(REPO_ROOT / "export/anymal_c/teacher_flat.pt", weights_only=True)["actor_state_dict"]
+    const = shipped["obs_normalizer._std"][0] < 1e-3
+    assert const.sum() >= 10                                  # normals, thigh contacts, friction, push force
+    assert torch.all(norm._std[0, const] == 1.0) and torch.all(norm._mean[0, const] == 0.0)
+    assert torch.equal(norm._std[0, ~const], shipped["obs_normalizer._std"][0, ~const])
