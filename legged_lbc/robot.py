@@ -70,12 +70,15 @@ class SimConfig:
     ls_iterations: int = 50
     """Newton line search: with 10 iterations loaded feet sank through the floor (measured); at 50 the
     solver converges in ~1 iteration and the robot stands steady to 0.1 mm."""
-    impratio: float = 100.0
-    """Friction-to-normal impedance ratio: at 1 the standing robot's feet creep outwards (2.4 cm in 4 s)."""
+    impratio: float = 10.0
+    """Friction-to-normal impedance ratio. Pyramidal cones, measured: at 1 the standing robot's feet creep
+    outwards (2.4 cm in 4 s), at 10 it drifts 6.6 mm, at 100 0.75 mm; but at 100 the flat teacher (trained
+    with elliptic cones) no longer walked on a heightfield with the rough config's randomization (0 % vs 31 %
+    success at 10 and 56 % with elliptic cones, hills amplitude 0.2)."""
     cone: str = "pyramidal"
     """On heightfields (4-8 contacts per foot) the elliptic cone spent 246 of 273 us per step in the
-    constraint solver; pyramidal steps 2.9x faster there (3.3k -> 9.7k steps/s on a stairs tile, 4.7k -> 16.4k
-    on hills), stands as still (0.75 mm drift in 4 s) and the flat teacher tracks as well."""
+    constraint solver; pyramidal at impratio 10 steps 3.5x faster there (3.3k -> 11.4k steps/s on a stairs
+    tile, 4.7k -> 17.4k on hills); on the plane the flat teacher tracks as well (0.126 vs 0.124 m/s)."""
     foot_friction: float = 0.8
     ground_friction: float = 1.0
 

@@ -147,7 +147,7 @@ def test_fit_pure_pd_is_near_exact(pd_log):
 @pytest.mark.parametrize("truth, history_ms", [("delayed_pd", (0, 5, 10)), ("sea", (0, 10, 20))])
 def test_fit_captures_dynamics_that_pd_cannot(truth, history_ms):
     dt = 0.005
-    act = DelayedPD() if truth == "delayed_pd" else SEAActuator(1, 2, dt, 60.0, 1.5, 80.0)
+    act = DelayedPD() if truth == "delayed_pd" else SEAActuator(1, 2, dt, 60.0, 1.5, 80.0, SEAConfig(kp=None, kd=None))
     log = record_log(act, 4000, 2, dt, seed=2)
     split = make_split(4000, int(round(max(history_ms) * 1e-3 / dt)))
     _, metrics = fit_actuator_net(log, history_ms, epochs=60, split=split)
@@ -235,6 +235,17 @@ def test_sea_step_lags_and_overshoots_ideal_pd():
     assert tau[1] < 0.75 * ideal                    # then a finite torque bandwidth
     assert 1.02 * ideal < tau.max() < 1.3 * ideal   # slight overshoot
     assert tau[-1] == pytest.approx(ideal, rel=0.01)
+
+
+def test_sea_uses_its_own_inner_gains_unless_null():
+    """The drive's firmware gains (SEAConfig kp 80, kd 2) replace the robot's PD gains; null keeps them."""
+    z, target = np.zeros((1, 1)), np.full((1, 1), 0.1)
+    for cfg, expected in [(SEAConfig(), 8.0), (SEAConfig(kp=None, kd=None), 20.0)]:
+        sea = SEAActuator(1, 1, 0.005, 200.0, 5.0, 80.0, cfg)
+        tau = [sea.compute_torque(target, z, z)[0, 0] for _ in range(60)]
+        assert tau[-1] == pytest.approx(expected, rel=0.01)
+    with pytest.raises(ValueError, match="kd must be >= 0 or null"):
+        SEAConfig(kd=-1.0).validate()
 
 
 def test_sea_respects_torque_and_torque_speed_limits():

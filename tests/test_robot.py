@@ -62,7 +62,7 @@ def test_anymal_model(anymal):
     assert all(m.geom_type[m.geom(f"foot_{leg}").id] == mujoco.mjtGeom.mjGEOM_SPHERE for leg in LEGS)
     robot_geoms = [i for i in range(m.ngeom) if m.geom_bodyid[i] != 0]
     assert all(m.geom_contype[i] & m.geom_conaffinity[j] == 0 for i in robot_geoms for j in robot_geoms)
-    assert m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and m.opt.impratio == 100.0
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and m.opt.impratio == 10.0
 
 
 def test_second_robot_loads_from_yaml_alone(a1):

@@ -3,7 +3,7 @@
 Model, per joint (all quantities on the joint side of the gear):
 
     target q*  ──[delay: N physics steps]──► q*_d
-    inner PD:      τ_des = kp (q*_d − q) − kd q̇                         (the robot's kp, kd)
+    inner PD:      τ_des = kp (q*_d − q) − kd q̇                         (the drive's own gains, SEAConfig)
     torque loop:   τ_m   = (1 + P) τ_des − P τ_s − D (θ̇ − q̇)             (P on the spring-torque error,
                                                                         D on the deflection rate)
     limits:        |τ_m| ≤ τ_max (current limit); in the direction of motion τ_m ≤ τ_max (1 − |θ̇|/ω_max),
@@ -67,6 +67,12 @@ class SEAConfig:
     """v_c, velocity below which Coulomb friction ramps linearly (avoids chatter) [rad/s]."""
     viscous_friction: float = 0.1
     """b_v, gear viscous friction [N·m·s/rad]."""
+    kp: float | None = 80.0
+    """Inner position-loop stiffness of the drive firmware [N·m/rad]; None: the robot's PD kp."""
+    kd: float | None = 2.0
+    """Inner position-loop damping [N·m·s/rad]; None: the robot's PD kd. At ANYmal C's kd 5 the drive
+    chattered on the unloaded knees (spring + one-step coupling lag); 80 / 2 are legged_gym's ANYmal C gains
+    for its actuator-net drive."""
     delay_steps: int = 1
     """Communication delay of the joint target, in physics steps."""
     max_substep_s: float = 0.00125
@@ -79,6 +85,9 @@ class SEAConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SEAConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("kp", "kd"):
+            if getattr(self, name) is not None and getattr(self, name) < 0:
+                raise ValueError(f"SEAConfig.{name} must be >= 0 or null (the robot's gain), got {getattr(self, name)}")
         for name in ("spring_damping", "torque_p", "torque_d", "coulomb_friction", "viscous_friction"):
             if getattr(self, name) < 0:
                 raise ValueError(f"SEAConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -96,6 +105,7 @@ class SEAActuator:
         cfg.validate()
         shape = (num_envs, num_joints)
         self.num_envs, self.num_joints, self.dt = num_envs, num_joints, dt
+        kp, kd = (kp if cfg.kp is None else cfg.kp), (kd if cfg.kd is None else cfg.kd)
         self.kp = np.broadcast_to(np.asarray(kp, dtype=np.float64), shape).copy()
         self.kd = np.broadcast_to(np.asarray(kd, dtype=np.float64), shape).copy()
         self.effort_limit = None if effort_limit is None else np.asarray(effort_limit, dtype=np.float64)
