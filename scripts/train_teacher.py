@@ -6,11 +6,13 @@ Examples:
   python scripts/train_teacher.py --config configs/teacher_flat.yaml env.num_envs=128 max_iterations=50
   python scripts/train_teacher.py --resume runs/teacher_flat_20261212-101500
 TensorBoard: tensorboard --logdir runs
+Ctrl-C or SIGTERM (e.g. `kill PID` of a nohup run) stops after saving a checkpoint and the curriculum plots.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -47,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
 
         (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
     print(f"run dir: {run_dir}")
+
+    def stop(signum, frame):  # SIGTERM ends the run like Ctrl-C: checkpoint + plots, then exit
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, stop)
     try:
         train(cfg, run_dir, resume=bool(args.resume), init_from=args.init_from)
     except KeyboardInterrupt:
