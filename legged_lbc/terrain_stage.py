@@ -98,6 +98,7 @@ class TerrainStage:
         self._tr_count = np.zeros(num_envs)
         self._v_avg = np.zeros((num_envs, 2))   # heading-frame base velocity, averaged over the window
         self._age = np.zeros(num_envs, dtype=np.int64)
+        self._last_cmd = np.zeros((num_envs, 3))
         self.hfield_id = -1
         self._grid_pts: np.ndarray | None = None
 
@@ -169,11 +170,15 @@ class TerrainStage:
         """Accumulate ν: the base velocity in the heading frame, averaged over `velocity_window_s` (the trot's
         within-stride velocity swings are ~±0.2 m/s, as large as the threshold), projected on the commanded
         direction, above min(threshold, half the commanded speed). Counted on steps with a commanded speed of
-        at least MIN_COMMAND, after the first window of the episode."""
+        at least MIN_COMMAND, once the window has seen only the current command (the first window of an episode
+        and after each command change are skipped: a perfect walker would otherwise lose ~1 s per change, and
+        with new commands every 4-8 s land inside the desirable band on trivial terrain)."""
         c, s = np.cos(yaw), np.sin(yaw)
         v_heading = np.stack([c * lin_vel_w[:, 0] + s * lin_vel_w[:, 1], -s * lin_vel_w[:, 0] + c * lin_vel_w[:, 1]], 1)
         self._v_avg += self.velocity_alpha * (v_heading - self._v_avg)
-        self._age += 1
+        changed = np.any(commands != self._last_cmd, axis=1)
+        self._last_cmd[:] = commands
+        self._age = np.where(changed, 0, self._age + 1)
         speed = np.linalg.norm(commands[:, :2], axis=1)
         counted = (speed >= MIN_COMMAND) & (self._age > self.warmup_steps)
         proj = np.sum(self._v_avg * commands[:, :2], axis=1) / np.maximum(speed, 1e-9)
