@@ -201,7 +201,8 @@ class TerrainStage:
         return any([f.maybe_update(iteration) for f in self.filters])
 
     def log(self) -> dict[str, float]:
-        """TensorBoard scalars `/curriculum/<type>/<param>_mean|_std` and `/curriculum/<type>/desirable_share`."""
+        """TensorBoard scalars `/curriculum/<type>/<param>_mean|_std`, `.../desirable_share` and the last update's
+        mean traversability `.../traversability`."""
         out: dict[str, float] = {}
         for name, f in zip(self.names, self.filters):
             st = f.stats()
@@ -210,6 +211,7 @@ class TerrainStage:
                 out[f"/curriculum/{name}/{p}_std"] = st[f"{p}/std"]
             if np.isfinite(st["desirable"]):
                 out[f"/curriculum/{name}/desirable_share"] = st["desirable"]
+                out[f"/curriculum/{name}/traversability"] = st["traversability"]
         return out
 
     def state_dict(self) -> dict[str, Any]:
