@@ -32,6 +32,7 @@ def bench_walk(args: argparse.Namespace) -> dict:
 
     def on_iteration(it: int, stats: dict) -> None:
         nonlocal eval_s
+        holder["runner"].logger.bar.total = None   # runs until the criterion or the time limit: no fixed total
         train_stats.append(stats)
         train_clock = time.perf_counter() - start - eval_s
         if (it + 1) % args.eval_every and train_clock < limit_s:
