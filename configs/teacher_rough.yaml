@@ -7,12 +7,14 @@ max_iterations: 3000
 save_interval: 25
 ppo:
   num_mini_batches: 2
+  desired_kl: 0.02       # fine-tuning: at 0.01 the adaptive lr sat at 2e-5..5e-5 and tracking did not improve
+  entropy_coef: 0.001    # at 0.005 the policy's std grew (0.27 -> 0.34 over 1000 iterations)
 model:
   init_std: 0.3
 env:
   robot: anymal_c
   num_envs: 256
-  episode_length_s: 20.0
+  episode_length_s: 10.0   # 20 s gave the particle filters one update per ~50 iterations (n_traj per particle)
   decimation: 4
   terrain: curriculum:hills,steps,stairs   # env i gets type i % 3; parameters from that type's particle filter
   terrain_edge_margin: 0.5
