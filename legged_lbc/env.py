@@ -19,6 +19,7 @@ from tensordict import TensorDict
 
 from legged_lbc.actions import ActionStage
 from legged_lbc.actuators import make_actuator
+from legged_lbc.actuators.native_net import NativeNetActuator, install_callback
 from legged_lbc.commands import CommandSampler
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.math3d import yaw_of, yaw_quat
@@ -26,7 +27,7 @@ from legged_lbc.observations import ObservationBuilder
 from legged_lbc.randomization import Randomizer, noise_vector
 from legged_lbc.rewards import RewardContext, RewardTerms
 from legged_lbc.robot import set_native_pd, Robot, build_spec, load_robot, load_robot_config
-from legged_lbc.sim import BatchedSim
+from legged_lbc.sim import BatchedSim, StepCallback
 from legged_lbc.state import RobotState
 from legged_lbc.terrain import load_curriculum_config
 from legged_lbc.terrain_flat import FlatTerrain
@@ -45,9 +46,9 @@ class LeggedEnv(VecEnv):
             load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
             cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt)
         self.robot = self._load_robot()
-        # Ideal PD is evaluated by MuJoCo itself (position servos) every physics step, unless torques must
-        # be scaled per env (motor-strength randomization); other actuator models run in numpy/torch.
-        self.native_pd = cfg.actuator.type == "pd" and cfg.randomization.motor_strength == [1.0, 1.0]
+        # Ideal PD is evaluated by MuJoCo itself (position servos, gains scaled per env for motor strength)
+        # every physics step; a net in its C callback; the other actuator models in numpy between steps.
+        self.native_pd = cfg.actuator.type == "pd" and cfg.actuator.native
         if self.native_pd:
             r = self.robot
             set_native_pd(r.model, r.ctrl_idx, np.full(12, r.cfg.kp), np.full(12, r.cfg.kd), r.effort_limit)
@@ -65,6 +66,8 @@ class LeggedEnv(VecEnv):
         kp = np.full(12, self.robot.cfg.kp)
         kd = np.full(12, self.robot.cfg.kd)
         self.actuator = make_actuator(cfg.actuator, n, 12, cfg.sim.timestep, kp, kd, self.robot.effort_limit)
+        if isinstance(self.actuator, NativeNetActuator):
+            self._attach_step_callback()
         self.commands = CommandSampler(cfg.commands, n, self.dt, self.rng)
         if self.terrain_stage is not None and self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
@@ -98,7 +101,9 @@ class LeggedEnv(VecEnv):
         self.joint_targets = self.actions_stage.joint_targets(self.actions, self.state.base_quat,
                                                               self.commands.commands)
         self.randomizer.step_pushes(self.dt, self.sim)
-        if self.native_pd:
+        if self.native_pd or self.sim.callback is not None:   # MuJoCo evaluates the actuator
+            if self.sim.callback is not None and self.randomizer.motor_scale is not None:
+                self.actuator.scale[:] = self.randomizer.motor_scale
             targets = np.empty_like(self.joint_targets)
             targets[:, self.robot.ctrl_idx] = self.joint_targets
             self.sim.step_native(targets, self.cfg.decimation)
@@ -145,6 +150,19 @@ class LeggedEnv(VecEnv):
         ctrl = np.empty_like(tau)
         ctrl[:, self.robot.ctrl_idx] = tau
         return ctrl
+
+    def _attach_step_callback(self) -> None:
+        """Let the physics threads evaluate the actuator net in each physics step (its C callback)."""
+        r, act = self.robot, self.actuator
+        install_callback()
+        act.bind(r.qpos_idx, r.qvel_idx, r.ctrl_idx)
+        applied = np.zeros((self.num_envs, act.max_substeps, r.model.nu))
+
+        def applied_ctrl(nstep: int) -> np.ndarray:
+            applied[:, :nstep, r.ctrl_idx] = act.applied(nstep)
+            return applied[:, :nstep]
+
+        self.sim.set_callback(StepCallback(act.userdata_rows(), act.begin_step, applied_ctrl))
 
     def _read_state(self) -> None:
         """Robot state, foot positions (kinematic model + base pose) and terrain scan, once per step."""
@@ -220,6 +238,10 @@ class LeggedEnv(VecEnv):
         init = self.cfg.init_state
         spawn = None if self.terrain_stage is None else self.terrain_stage.reset(env_ids, self.sim.models)
         self.randomizer.reset(env_ids, self.sim.models, self.sim.datas, None if spawn is None else spawn.friction)
+        if self.native_pd and self.randomizer.motor_scale is not None:
+            scale = np.ones((len(env_ids), self.robot.model.nu))
+            scale[:, self.robot.ctrl_idx] = self.randomizer.motor_scale[env_ids]
+            self.sim.scale_servos(env_ids, scale)
         qpos = np.tile(m.qpos0, (n, 1))
         q = r.default_joint_pos + self.rng.uniform(-init.joint_pos_noise, init.joint_pos_noise, (n, 12))
         q = np.clip(q, r.joint_range[:, 0], r.joint_range[:, 1])

@@ -82,8 +82,10 @@ class RandomizationConfig:
 
     @property
     def needs_models(self) -> bool:
-        """True if some randomization writes into the MjModel (each env then needs its own copy)."""
-        return self.friction.enabled or self.added_mass_kg != [0.0, 0.0] or self.com_offset_m != [0.0, 0.0]
+        """True if some randomization writes into the MjModel (each env then needs its own copy); motor
+        strength does when MuJoCo's position servos are the PD drive (their gains are scaled per env)."""
+        return self.friction.enabled or self.added_mass_kg != [0.0, 0.0] or self.com_offset_m != [0.0, 0.0] \
+            or self.motor_strength != [1.0, 1.0]
 
 
 class Randomizer:

@@ -18,6 +18,7 @@ import numpy as np
 from legged_lbc import REPO_ROOT
 from legged_lbc.assets import find_urdf
 from legged_lbc.config import ConfigError, load_config
+from legged_lbc.sim import CALLBACK_USERDATA
 
 ROBOTS_DIR = REPO_ROOT / "robots"
 LEGS = ("LF", "RF", "LH", "RH")
@@ -189,6 +190,7 @@ def build_spec(cfg: RobotConfig, sim: SimConfig, with_floor: bool = True) -> muj
         act.ctrllimited = True
         act.ctrlrange = [-limits[name], limits[name]]
     _add_visual_style(spec)
+    spec.nuserdata = CALLBACK_USERDATA   # per-env tags for physics-step callbacks (legged_lbc/sim.py)
     if with_floor:
         floor = spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                                         material="grid")

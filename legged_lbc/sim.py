@@ -14,6 +14,7 @@ rounding), so consecutive calls behave like one continuous simulation.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import mujoco
@@ -24,7 +25,22 @@ from mujoco import rollout
 TorqueFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """(qpos (N, nq), qvel (N, nv)) → ctrl (N, nu), evaluated once per physics step for all envs."""
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED | mujoco.mjtState.mjSTATE_USERDATA
+CALLBACK_USERDATA = 2
+"""`nuserdata` of the robot models: per-env tags that route a physics step to a `StepCallback`."""
+
+
+@dataclass
+class StepCallback:
+    """A controller that MuJoCo evaluates inside each physics step (`mjcb_control`, e.g. a compiled actuator
+    net), so the physics threads run it without the GIL. It reads its inputs from ctrl and overwrites them."""
+
+    userdata: np.ndarray
+    """(N, nuserdata) tags written into every physics step's control vector (zeros: callback inactive)."""
+    begin: Callable[[], None]
+    """Called before each rollout call."""
+    applied: Callable[[int], np.ndarray]
+    """nstep → (N, nstep, nu): the ctrl the callback applied in the last rollout call."""
 
 
 def default_num_threads() -> int:
@@ -66,10 +82,17 @@ class BatchedSim:
         self.ctrl = np.zeros((num_envs, nu))
         self.actuator_force = np.zeros((num_envs, nu))
         """Actuator forces of the last physics step (torques for the robot's joint actuators)."""
+        self.userdata = np.zeros((num_envs, model.nuserdata))
+        self.callback: StepCallback | None = None
+        """Set by `set_callback`: MuJoCo evaluates it in the physics step of `step_native`."""
         self.record: list[np.ndarray] | None = None
-        """If a list, every physics step's control vector (N, nu + 6 nbody) is appended (benchmark replay)."""
+        """If a list, every physics step's control vector (N, nu + 6 nbody + nuserdata) is appended (benchmark
+        replay); with a callback, ctrl holds what it applied and userdata is zero, so a replay is bare physics."""
         self._control: dict[int, np.ndarray] = {}
         self._out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._servo_scale = np.ones((num_envs, model.nu))
+        self._ctrl_limited = model.actuator_ctrllimited.astype(bool)   # MuJoCo clamps these ctrl values
+        self._ctrl_lo, self._ctrl_hi = model.actuator_ctrlrange[:, 0].copy(), model.actuator_ctrlrange[:, 1].copy()
         trn = model.actuator_trnid[:, 0]
         self._act_qadr = model.jnt_qposadr[trn]
         self._act_vadr = model.jnt_dofadr[trn]
@@ -79,16 +102,18 @@ class BatchedSim:
     def _buffers(self, nstep: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if nstep not in self._control:
             n, m = self.num_envs, self.model
-            self._control[nstep] = np.zeros((n, nstep, m.nu + 6 * m.nbody))
+            self._control[nstep] = np.zeros((n, nstep, m.nu + 6 * m.nbody + m.nuserdata))
             self._out[nstep] = (np.zeros((n, nstep, self.nstate)), np.zeros((n, nstep, m.nsensordata)))
         return (self._control[nstep], *self._out[nstep])
 
     def _rollout_steps(self, control: np.ndarray, nstep: int) -> np.ndarray:
         """Run `nstep` physics steps from `state`; returns the states (N, nstep, nstate) and updates the batch."""
         _, states, sens = self._buffers(nstep)
-        control[:, :, self.model.nu:] = self.xfrc.reshape(self.num_envs, 1, -1)
-        if self.record is not None:
-            self.record.extend(control[:, s].copy() for s in range(nstep))
+        nu, ud = self.model.nu, self.model.nu + 6 * self.model.nbody
+        control[:, :, nu:ud] = self.xfrc.reshape(self.num_envs, 1, -1)
+        control[:, :, ud:] = 0.0 if self.callback is None else self.callback.userdata[:, None]
+        if self.callback is not None:
+            self.callback.begin()
         self._rollout.rollout(self.models, self._scratch, self.state, control, control_spec=CONTROL_SPEC,
                               skip_checks=True, nstep=nstep, initial_warmstart=self.warmstart, state=states,
                               sensordata=sens)
@@ -99,42 +124,75 @@ class BatchedSim:
         self.qvel[:] = self.state[:, self._qvel_cols]
         self.sensordata[:] = sens[:, -1]
         self.time[:] = self.state[:, 0]
+        if self.record is not None:
+            rec = control.copy()
+            if self.callback is not None:
+                rec[:, :, :nu] = self.callback.applied(nstep)
+                rec[:, :, ud:] = 0.0
+            self.record.extend(rec[:, s] for s in range(nstep))
         return states
 
     def step(self, torque_fn: TorqueFn, substeps: int) -> None:
         """Advance all envs by `substeps` physics steps; torques are recomputed before every one."""
+        if self.callback is not None:
+            raise RuntimeError("BatchedSim.step: a physics-step callback is set; use step_native")
         control = self._buffers(1)[0]
         for _ in range(substeps):
             self.ctrl[:] = torque_fn(self.qpos, self.qvel)
             control[:, 0, :self.model.nu] = self.ctrl
             self._rollout_steps(control, 1)
-        self.actuator_force[:] = self.ctrl
+        self.actuator_force[:] = np.where(self._ctrl_limited, np.clip(self.ctrl, self._ctrl_lo, self._ctrl_hi), self.ctrl)
         self._check_divergence(substeps)
 
     def step_native(self, ctrl: np.ndarray, substeps: int) -> None:
         """Advance all envs by `substeps` physics steps with a fixed `ctrl` (N, nu), for actuators that MuJoCo
-        evaluates itself every physics step (position servos); `actuator_force` holds the applied forces."""
+        evaluates itself every physics step (position servos, a `StepCallback`); `actuator_force` holds the
+        applied forces."""
         self.ctrl[:] = ctrl
         control = self._buffers(substeps)[0]
         control[:, :, :self.model.nu] = self.ctrl[:, None]
         last_start = self.state.copy() if substeps == 1 else None
         states = self._rollout_steps(control, substeps)
-        self.actuator_force[:] = self._servo_force(last_start if last_start is not None else states[:, -2])
+        if self.callback is not None:
+            self.actuator_force[:] = self.callback.applied(substeps)[:, -1]
+        else:
+            self.actuator_force[:] = self._servo_force(last_start if last_start is not None else states[:, -2])
         self._check_divergence(substeps)
+
+    def set_callback(self, callback: StepCallback | None) -> None:
+        """Route every env's physics steps in `step_native` to `callback` (None: plain actuators)."""
+        if callback is not None and callback.userdata.shape != self.userdata.shape:
+            raise ValueError(f"callback userdata {callback.userdata.shape} != model's (num_envs, nuserdata) "
+                             f"{self.userdata.shape}")
+        self.callback = callback
+
+    def scale_servos(self, env_ids: np.ndarray, scale: np.ndarray) -> None:
+        """Motor strength for MuJoCo-evaluated servos: env i's gains become `scale` (n, nu) times the shared
+        model's and its force range min(scale, 1) times (a stronger motor still saturates at the limit),
+        i.e. clip(scale · τ_pd, ±limit) as for a scaled torque behind the ctrl range. Needs separate models."""
+        if any(self.models[i] is self.model for i in env_ids):
+            raise ValueError("scale_servos needs separate models per env (BatchedSim(separate_models=True))")
+        m0 = self.model
+        for k, i in enumerate(env_ids):
+            m, s = self.models[i], scale[k]
+            m.actuator_gainprm[:, 0] = m0.actuator_gainprm[:, 0] * s
+            m.actuator_biasprm[:, :3] = m0.actuator_biasprm[:, :3] * s[:, None]
+            m.actuator_forcerange[:] = m0.actuator_forcerange * np.minimum(s, 1.0)[:, None]
+        self._servo_scale[env_ids] = scale
 
     def _servo_force(self, state: np.ndarray) -> np.ndarray:
         """Forces of fixed-gain / affine-bias actuators at `state` (N, nstate), as MuJoCo computes them."""
-        m = self.model
+        m, s = self.model, self._servo_scale
         q = state[:, self._qpos_cols][:, self._act_qadr]
         qd = state[:, self._qvel_cols][:, self._act_vadr]
-        force = m.actuator_gainprm[:, 0] * self.ctrl + m.actuator_biasprm[:, 0] + m.actuator_biasprm[:, 1] * q \
-            + m.actuator_biasprm[:, 2] * qd
-        lo, hi = m.actuator_forcerange[:, 0], m.actuator_forcerange[:, 1]
+        force = s * (m.actuator_gainprm[:, 0] * self.ctrl + m.actuator_biasprm[:, 0] + m.actuator_biasprm[:, 1] * q
+                     + m.actuator_biasprm[:, 2] * qd)
+        lo, hi = m.actuator_forcerange[:, 0] * np.minimum(s, 1.0), m.actuator_forcerange[:, 1] * np.minimum(s, 1.0)
         limited = m.actuator_forcelimited.astype(bool)
         return np.where(limited, np.clip(force, lo, hi), force)
 
     def replay(self, initial_state: np.ndarray, initial_warmstart: np.ndarray, controls: np.ndarray) -> np.ndarray:
-        """Bare physics: roll every env out from `initial_state` through `controls` (T, N, nu + 6 nbody) in one
+        """Bare physics: roll every env out from `initial_state` through `controls` (T, N, nu + 6 nbody + nuserdata) in one
         call (the physics limit of the benchmark). Returns the final states; the batch state is unchanged."""
         control = np.ascontiguousarray(np.swapaxes(controls, 0, 1))
         T = control.shape[1]

@@ -6,7 +6,7 @@ params:
   direction: {choices: [up, down], default: up}
 options:
   tile_size: 8.0
-  cell_size: 0.025
+  cell_size: 0.05
   spawn_x: -3.0         # spawn at (spawn_x, 0), facing +x
   landing: 1.0          # flat landing ahead of the spawn before the first step (m)
   top_landing: 1.0      # flat landing at the far end (m)

@@ -326,3 +326,22 @@ def test_train_actuator_script(tmp_path, capsys):
     assert load_actuator_net(out).history_ms == (0.0, 10.0, 20.0)
     bad = script.main(["--log", str(tmp_path / "log.npz"), "--out", str(out), "--history-ms", "0,7"])
     assert bad == 2 and "cannot serve history offset 7 ms" in capsys.readouterr().err
+
+
+def test_native_net_matches_numpy_net_with_resets(pd_log):
+    """The C evaluation of the actuator net (history ring, interpolation-free lags, fused MLP, clip) gives the
+    numpy NetActuator's torques, and resets refill only the reset envs' history."""
+    from legged_lbc.actuators.native_net import NativeNetActuator
+
+    net, _ = fit_actuator_net(pd_log, (0, 10, 20), epochs=2)
+    a, b = NetActuator(net, 5, 3, 0.005, 30.0), NativeNetActuator(net, 5, 3, 0.005, np.full(3, 30.0))
+    rng = np.random.default_rng(0)
+    for t in range(40):
+        if t in (7, 23):
+            ids = rng.choice(5, 2, replace=False)
+            a.reset(ids)
+            b.reset(ids)
+        x = [rng.normal(0, s, (5, 3)) for s in (0.3, 0.3, 4.0)]
+        np.testing.assert_allclose(b.compute_torque(*x), a.compute_torque(*x), atol=1e-4)
+    assert np.abs(a.compute_torque(*x)).max() > 1.0
+    b.close()

@@ -128,3 +128,59 @@ def test_native_pd_matches_numpy_pd(anymal):
     assert np.abs(numpy_sim.actuator_force - native_sim.actuator_force).max() < 1e-3
     numpy_sim.close()
     native_sim.close()
+
+
+def _env_trajectory(overrides: list[str], steps: int, config: str | None = None):
+    """(qpos, actuator_force) per policy step of a 12-env run under seeded random actions."""
+    cfg = load_config(TrainConfig, config, ["env.num_envs=12", "env.num_threads=2"] + overrides)
+    env = LeggedEnv(cfg.env)
+    gen = torch.Generator().manual_seed(0)
+    out = []
+    for _ in range(steps):
+        env.step(torch.randn(12, env.num_actions, generator=gen) * 0.3)
+        out.append((env.sim.qpos.copy(), env.sim.actuator_force.copy()))
+    kind = (type(env.actuator).__name__, env.native_pd, env.sim.callback is not None)
+    env.close()
+    return out, kind
+
+
+NET = "export/anymal_c/actuators/sea_fit.pt"
+
+
+@pytest.mark.parametrize("actuator", [
+    ["env.actuator.type=net", f"env.actuator.path={NET}"],
+    ["env.actuator.type=pd", "env.randomization.motor_strength=[0.7,1.3]"],
+], ids=["net-callback", "pd-servos-motor-strength"])
+def test_actuator_inside_physics_step_matches_numpy_path(actuator):
+    """The C-callback net and the per-env scaled position servos apply the torques of the numpy path
+    (net: float32 rounding; PD: clip(scale · τ, ±limit))."""
+    native, kind_n = _env_trajectory(actuator + ["env.actuator.native=true"], 15)
+    numpy_run, kind_p = _env_trajectory(actuator + ["env.actuator.native=false"], 15)
+    assert kind_n[1] or kind_n[2]
+    assert not (kind_p[1] or kind_p[2])
+    for (q_n, f_n), (q_p, f_p) in zip(native, numpy_run):
+        assert np.abs(q_n - q_p).max() < 1e-5
+        assert np.abs(f_n - f_p).max() < 1e-2
+    assert np.abs(native[-1][0] - native[0][0]).max() > 0.01     # it moved
+
+
+def test_callback_actuator_replays_as_bare_physics():
+    """With the net in the physics step, the recorded controls hold the torques it applied: a bare replay
+    (no callback) reproduces the run (the benchmark's physics limit runs the same physics)."""
+    cfg = load_config(TrainConfig, None, ["env.num_envs=6", "env.actuator.type=net", f"env.actuator.path={NET}"])
+    env = LeggedEnv(cfg.env)
+    assert env.sim.callback is not None
+    zero = torch.zeros(6, env.num_actions)
+    for _ in range(3):
+        env.step(zero)
+    start, ws = env.sim.state.copy(), env.sim.warmstart.copy()
+    env.sim.record = []
+    for _ in range(10):
+        env.step(zero)
+    controls = np.stack(env.sim.record)
+    env.sim.record = None
+    assert controls.shape == (40, 6, env.sim.model.nu + 6 * env.sim.model.nbody + env.sim.model.nuserdata)
+    assert (controls[..., -env.sim.model.nuserdata:] == 0).all()
+    final = env.sim.replay(start, ws, controls)
+    assert np.abs(final[:, 1:1 + env.sim.model.nq] - env.sim.qpos).max() < 1e-6
+    env.close()

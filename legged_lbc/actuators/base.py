@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -28,6 +29,10 @@ class ActuatorConfig:
     """pd | sea | net | reference_mlp | reference_lstm"""
     path: str = ""
     """Network file for net / reference_mlp / reference_lstm."""
+    native: bool = True
+    """Evaluate the actuator inside MuJoCo's physics step, run by the physics threads: pd as MuJoCo position
+    servos, net as a compiled C callback. False (or net without a C compiler): in numpy between physics steps
+    (same torques, up to float32 rounding for the net)."""
 
     def validate(self) -> None:
         valid = ("pd", "sea", "net", "reference_mlp", "reference_lstm")
@@ -63,7 +68,15 @@ def make_actuator(cfg: ActuatorConfig, num_envs: int, num_joints: int, dt: float
         from legged_lbc.actuators.network import NetActuator, load_actuator_net
 
         try:
-            return NetActuator(load_actuator_net(cfg.path), num_envs, num_joints, dt, effort_limit)
+            net = load_actuator_net(cfg.path)
+            if cfg.native:
+                from legged_lbc.actuators.native_net import NativeNetActuator, NativeUnavailable
+
+                try:
+                    return NativeNetActuator(net, num_envs, num_joints, dt, effort_limit)
+                except NativeUnavailable as exc:
+                    warnings.warn(f"actuator net runs in numpy (slower): {exc}", stacklevel=2)
+            return NetActuator(net, num_envs, num_joints, dt, effort_limit)
         except (OSError, ValueError) as exc:
             raise ConfigError(f"actuator.path: {exc}") from None
     from legged_lbc.actuators.reference import load_reference_lstm, load_reference_mlp
