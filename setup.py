@@ -15,6 +15,7 @@ setup(
     version="0.1.0",
     description="Teacher-student (learning by cheating) legged locomotion with MuJoCo and rsl_rl",
     packages=find_packages(include=["legged_lbc", "legged_lbc.*"]),
+    package_data={"legged_lbc": ["actuators/*.c"]},   # the actuator-net physics callback, compiled on first use
     python_requires=">=3.10",
     install_requires=requirements,
 )

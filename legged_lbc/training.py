@@ -176,13 +176,28 @@ class TeacherRunner(OnPolicyRunner):
                 self.env.load_curriculum_state(json.loads(infos["curriculum"]))
         return infos
 
+    def continue_curriculum(self, path: str) -> bool:
+        """Fine-tuning: take over the checkpoint's terrain curriculum if it ran the same terrain types (e.g.
+        continuing a shipped rough teacher); False (fresh curriculum) otherwise."""
+        state = (load_checkpoint(path).get("infos") or {}).get("curriculum")
+        current = self.env.curriculum_state()
+        if not state or not current:
+            return False
+        state = json.loads(state)
+        if set(state) != set(current):
+            return False
+        self.env.load_curriculum_state(state)
+        return True
+
     def continue_learning_rate(self, path: str) -> None:
         """Start from the learning rate the checkpoint's adaptive schedule had reached, not the config's
         initial one: a fresh Adam step at 1e-3 on a trained teacher gave a KL of 3-9 (the schedule's target is
         0.01) and undid the flat gait in one iteration (measured). Exported checkpoints carry no optimizer:
-        then FINETUNE_LEARNING_RATE."""
-        groups = (load_checkpoint(path).get("optimizer_state_dict") or {}).get("param_groups") or []
-        lr = float(groups[0]["lr"]) if groups and "lr" in groups[0] else FINETUNE_LEARNING_RATE
+        then the learning rate export_policy.py recorded, else FINETUNE_LEARNING_RATE."""
+        data = load_checkpoint(path)
+        groups = (data.get("optimizer_state_dict") or {}).get("param_groups") or []
+        exported_lr = (data.get("infos") or {}).get("learning_rate")   # scripts/export_policy.py keeps it
+        lr = float(groups[0]["lr"]) if groups and "lr" in groups[0] else float(exported_lr or FINETUNE_LEARNING_RATE)
         self.alg.learning_rate = min(lr, self.alg.learning_rate)
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate
@@ -232,7 +247,9 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         runner.load(str(init_from), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False})
         runner.adapt_normalizers(cfg.num_steps_per_env * env.num_envs)
         runner.continue_learning_rate(str(init_from))
-        print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g})")
+        kept = runner.continue_curriculum(str(init_from))
+        print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g}; "
+              f"{'its' if kept else 'a fresh'} terrain curriculum)")
     remaining = cfg.max_iterations - runner.current_learning_iteration
     runner.logger.bar.n = runner.current_learning_iteration
     try:

@@ -51,16 +51,32 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--eval-seed", type=int, default=123)
+    p.add_argument("--terrain", action="append", default=[], metavar="SPEC",
+                   help="also evaluate on this terrain (repeatable), e.g. stairs:step_height=0.12,step_width=0.3")
+    p.add_argument("--note", default="", help="a line of context for the provenance section")
     args = p.parse_args(argv)
 
     data = load_checkpoint(args.checkpoint)
     shipped = {k: v for k, v in data.items() if k != "optimizer_state_dict"}
+    groups = (data.get("optimizer_state_dict") or {}).get("param_groups") or []
+    if groups and "lr" in groups[0]:   # where the adaptive schedule was: fine-tuning continues from here
+        shipped["infos"] = {**(shipped.get("infos") or {}), "learning_rate": float(groups[0]["lr"])}
     out = Path(args.out)
     save_atomic(shipped, out)
     cfg = checkpoint_train_config(out)
     env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed))
     result = evaluate(env, load_policy(out, env), args.seconds)
     env.close()
+    terrain_lines = []
+    for spec in args.terrain:
+        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed, terrain=spec))
+        r = evaluate(env, load_policy(out, env), args.seconds)
+        env.close()
+        terrain_lines.append(f"  - `{spec}`: success {r.success_rate:.3f}, falls {r.fall_rate:.3f}, "
+                             f"progress {r.mean_progress_m:.2f} m, lin_vel_error {r.mean_lin_vel_error:.3f} "
+                             f"(`python scripts/evaluate.py --policy {out} --terrain {spec} --episodes "
+                             f"{args.episodes} --seconds {args.seconds:g} --seed {args.eval_seed}`)")
+        print(terrain_lines[-1])
     import os
 
     threads = os.cpu_count()
@@ -77,6 +93,11 @@ def main(argv: list[str] | None = None) -> int:
 - Evaluation (`{eval_cmd}`): {json.dumps(metrics)}
 - Walking criterion (mean_lin_vel_error < 0.15, mean_yaw_rate_error < 0.25, fall_rate < 0.02): {'met' if result.walks() else 'NOT met'}
 """
+    if terrain_lines:
+        section += "- Terrain evaluations (0.6 m/s forward; success = no fall and progress >= half of speed x time):\n"
+        section += "\n".join(terrain_lines) + "\n"
+    if args.note:
+        section += f"- Note: {args.note}\n"
     prov = out.parent / "PROVENANCE.md"
     text = prov.read_text() if prov.exists() else "# Provenance of the shipped policies\n\n"
     marker = f"## {out.name}\n"

@@ -161,6 +161,21 @@ def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     assert [len(f.history) for f in env2.terrain_stage.filters] == [1, 1, 1]
     env2.close()
 
+    # Fine-tuning an exported checkpoint (no optimizer; its lr in infos) continues its curriculum and lr.
+    data = torch.load(tmp_path / "model_5.pt", weights_only=True)
+    data.pop("optimizer_state_dict")
+    data["infos"]["learning_rate"] = 3e-4
+    torch.save(data, tmp_path / "exported.pt")
+    env3 = LeggedEnv(cfg.env)
+    runner3 = TeacherRunner(env3, cfg, log_dir=None)
+    runner3.load(str(tmp_path / "exported.pt"), load_cfg={"actor": True, "critic": True, "optimizer": False,
+                                                          "iteration": False})
+    assert env3.curriculum_state() != state
+    assert runner3.continue_curriculum(str(tmp_path / "exported.pt")) and env3.curriculum_state() == state
+    runner3.continue_learning_rate(str(tmp_path / "exported.pt"))
+    assert runner3.alg.learning_rate == pytest.approx(3e-4)
+    env3.close()
+
 
 def test_randomization_friction_mass_motor_encoder_noise_per_env():
     r = RandomizationConfig()
