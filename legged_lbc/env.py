@@ -168,7 +168,7 @@ class LeggedEnv(VecEnv):
         """Robot state, foot positions (kinematic model + base pose) and terrain scan, once per step."""
         self.state = RobotState.from_sim(self.sim, self.robot)
         feet_b = self.actions_stage.kin.forward(self.state.q)
-        self.foot_pos_w = np.einsum("nij,nkj->nki", self.state.base_rot, feet_b) + self.state.base_pos[:, None]
+        self.foot_pos_w = feet_b @ self.state.base_rot.transpose(0, 2, 1) + self.state.base_pos[:, None]
         self.foot_scan, self.foot_normals = self.obs_builder.foot_scan(self.foot_pos_w, self.terrain)
 
     def _measured_q(self) -> np.ndarray:
