@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     save_atomic(shipped, out)
     cfg = checkpoint_train_config(out)
-    env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed))
+    env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed, terrain="flat"))
     result = evaluate(env, load_policy(out, env), args.seconds)
     env.close()
     terrain_lines = []
