@@ -102,8 +102,6 @@ class LeggedEnv(VecEnv):
                                                               self.commands.commands)
         self.randomizer.step_pushes(self.dt, self.sim)
         if self.native_pd or self.sim.callback is not None:   # MuJoCo evaluates the actuator
-            if self.sim.callback is not None and self.randomizer.motor_scale is not None:
-                self.actuator.scale[:] = self.randomizer.motor_scale
             targets = np.empty_like(self.joint_targets)
             targets[:, self.robot.ctrl_idx] = self.joint_targets
             self.sim.step_native(targets, self.cfg.decimation)
@@ -238,10 +236,13 @@ class LeggedEnv(VecEnv):
         init = self.cfg.init_state
         spawn = None if self.terrain_stage is None else self.terrain_stage.reset(env_ids, self.sim.models)
         self.randomizer.reset(env_ids, self.sim.models, self.sim.datas, None if spawn is None else spawn.friction)
-        if self.native_pd and self.randomizer.motor_scale is not None:
-            scale = np.ones((len(env_ids), self.robot.model.nu))
-            scale[:, self.robot.ctrl_idx] = self.randomizer.motor_scale[env_ids]
-            self.sim.scale_servos(env_ids, scale)
+        if self.randomizer.motor_scale is not None:   # the new motor strength, where MuJoCo runs the actuator
+            if self.native_pd:
+                scale = np.ones((len(env_ids), self.robot.model.nu))
+                scale[:, self.robot.ctrl_idx] = self.randomizer.motor_scale[env_ids]
+                self.sim.scale_servos(env_ids, scale)
+            elif self.sim.callback is not None:
+                self.actuator.scale[env_ids] = self.randomizer.motor_scale[env_ids]
         qpos = np.tile(m.qpos0, (n, 1))
         q = r.default_joint_pos + self.rng.uniform(-init.joint_pos_noise, init.joint_pos_noise, (n, 12))
         q = np.clip(q, r.joint_range[:, 0], r.joint_range[:, 1])

@@ -82,7 +82,6 @@ class BatchedSim:
         self.ctrl = np.zeros((num_envs, nu))
         self.actuator_force = np.zeros((num_envs, nu))
         """Actuator forces of the last physics step (torques for the robot's joint actuators)."""
-        self.userdata = np.zeros((num_envs, model.nuserdata))
         self.callback: StepCallback | None = None
         """Set by `set_callback`: MuJoCo evaluates it in the physics step of `step_native`."""
         self.record: list[np.ndarray] | None = None
@@ -91,6 +90,7 @@ class BatchedSim:
         self._control: dict[int, np.ndarray] = {}
         self._out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._servo_scale = np.ones((num_envs, model.nu))
+        self._servo_range_scale = np.ones((num_envs, model.nu))   # min(scale, 1)
         self._ctrl_limited = model.actuator_ctrllimited.astype(bool)   # MuJoCo clamps these ctrl values
         self._ctrl_lo, self._ctrl_hi = model.actuator_ctrlrange[:, 0].copy(), model.actuator_ctrlrange[:, 1].copy()
         trn = model.actuator_trnid[:, 0]
@@ -161,9 +161,9 @@ class BatchedSim:
 
     def set_callback(self, callback: StepCallback | None) -> None:
         """Route every env's physics steps in `step_native` to `callback` (None: plain actuators)."""
-        if callback is not None and callback.userdata.shape != self.userdata.shape:
-            raise ValueError(f"callback userdata {callback.userdata.shape} != model's (num_envs, nuserdata) "
-                             f"{self.userdata.shape}")
+        expected = (self.num_envs, self.model.nuserdata)
+        if callback is not None and callback.userdata.shape != expected:
+            raise ValueError(f"callback userdata {callback.userdata.shape} != model's (num_envs, nuserdata) {expected}")
         self.callback = callback
 
     def scale_servos(self, env_ids: np.ndarray, scale: np.ndarray) -> None:
@@ -179,6 +179,7 @@ class BatchedSim:
             m.actuator_biasprm[:, :3] = m0.actuator_biasprm[:, :3] * s[:, None]
             m.actuator_forcerange[:] = m0.actuator_forcerange * np.minimum(s, 1.0)[:, None]
         self._servo_scale[env_ids] = scale
+        self._servo_range_scale[env_ids] = np.minimum(scale, 1.0)
 
     def _servo_force(self, state: np.ndarray) -> np.ndarray:
         """Forces of fixed-gain / affine-bias actuators at `state` (N, nstate), as MuJoCo computes them."""
@@ -187,7 +188,7 @@ class BatchedSim:
         qd = state[:, self._qvel_cols][:, self._act_vadr]
         force = s * (m.actuator_gainprm[:, 0] * self.ctrl + m.actuator_biasprm[:, 0] + m.actuator_biasprm[:, 1] * q
                      + m.actuator_biasprm[:, 2] * qd)
-        lo, hi = m.actuator_forcerange[:, 0] * np.minimum(s, 1.0), m.actuator_forcerange[:, 1] * np.minimum(s, 1.0)
+        lo, hi = m.actuator_forcerange[:, 0] * self._servo_range_scale, m.actuator_forcerange[:, 1] * self._servo_range_scale
         limited = m.actuator_forcelimited.astype(bool)
         return np.where(limited, np.clip(force, lo, hi), force)
 

@@ -64,14 +64,17 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     save_atomic(shipped, out)
     cfg = checkpoint_train_config(out)
-    env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed, terrain="flat"))
-    result = evaluate(env, load_policy(out, env), args.seconds)
-    env.close()
+
+    def evaluate_on(terrain: str):
+        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed, terrain=terrain))
+        res = evaluate(env, load_policy(out, env), args.seconds)
+        env.close()
+        return res
+
+    result = evaluate_on("flat")
     terrain_lines = []
     for spec in args.terrain:
-        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed, terrain=spec))
-        r = evaluate(env, load_policy(out, env), args.seconds)
-        env.close()
+        r = evaluate_on(spec)
         terrain_lines.append(f"  - `{spec}`: success {r.success_rate:.3f}, falls {r.fall_rate:.3f}, "
                              f"progress {r.mean_progress_m:.2f} m, lin_vel_error {r.mean_lin_vel_error:.3f} "
                              f"(`python scripts/evaluate.py --policy {out} --terrain {spec} --episodes "

@@ -149,8 +149,9 @@ NET = "export/anymal_c/actuators/sea_fit.pt"
 
 @pytest.mark.parametrize("actuator", [
     ["env.actuator.type=net", f"env.actuator.path={NET}"],
+    ["env.actuator.type=net", f"env.actuator.path={NET}", "env.randomization.motor_strength=[0.7,1.3]"],
     ["env.actuator.type=pd", "env.randomization.motor_strength=[0.7,1.3]"],
-], ids=["net-callback", "pd-servos-motor-strength"])
+], ids=["net-callback", "net-callback-motor-strength", "pd-servos-motor-strength"])
 def test_actuator_inside_physics_step_matches_numpy_path(actuator):
     """The C-callback net and the per-env scaled position servos apply the torques of the numpy path
     (net: float32 rounding; PD: clip(scale · τ, ±limit))."""

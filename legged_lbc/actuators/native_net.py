@@ -113,12 +113,11 @@ class NativeNetActuator:
         dims = [ws[0].shape[1]] + [w.shape[0] for w in ws]
         self.num_envs, self.num_joints, self.max_substeps = num_envs, num_joints, max_substeps
         self.scale = np.ones((num_envs, num_joints))
-        """Per-env motor-strength scale applied in the physics step (the env writes it)."""
+        """Per-env motor-strength scale applied in the physics step (the env writes it at resets)."""
         self.torque_log = np.zeros((num_envs, max_substeps, num_joints))
         self.step_count = np.zeros(num_envs, dtype=np.int32)
         effort = (np.zeros(num_joints) if effort_limit is None
                   else np.broadcast_to(np.asarray(effort_limit, np.float64), (num_joints,)).copy())
-        self._joint_adr: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._args = (np.array([a for a, _, _ in lags], np.int32), np.array([b for _, b, _ in lags], np.int32),
                       np.array([w for _, _, w in lags], np.float32), np.array(dims, np.int32),
                       np.concatenate([np.ascontiguousarray(w, np.float32).ravel() for w in ws]),

@@ -152,7 +152,12 @@ void lbc_net_control(const mjModel* m, mjData* d) {
   eval_env(c, e, target, q, qd, tau, 1);
   int s = c->step_count ? c->step_count[e] : c->max_substeps;
   for (int j = 0; j < c->num_joints; j++) {
-    d->ctrl[c->ctrl_adr[j]] = tau[j];
+    int a = c->ctrl_adr[j];
+    if (m->actuator_ctrllimited[a]) {   /* what MuJoCo applies: the ctrl range clamps a scaled torque */
+      const mjtNum lo = m->actuator_ctrlrange[2 * a], hi = m->actuator_ctrlrange[2 * a + 1];
+      tau[j] = tau[j] < lo ? lo : (tau[j] > hi ? hi : tau[j]);
+    }
+    d->ctrl[a] = tau[j];
     if (s < c->max_substeps) c->torque_log[((size_t)e * c->max_substeps + s) * c->num_joints + j] = tau[j];
   }
   if (s < c->max_substeps) c->step_count[e] = s + 1;
