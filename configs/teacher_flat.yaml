@@ -10,6 +10,9 @@ env:
   num_envs: 256
   episode_length_s: 20.0
   decimation: 4
+  # Joints driven by the actuator network fitted to the SEA drive proxy (export/anymal_c/actuators/PROVENANCE.md;
+  # DESIGN section 6), evaluated inside the physics step. `env.actuator.type=pd` gives ideal PD joints.
+  actuator: {type: net, path: export/anymal_c/actuators/sea_fit.pt}
   commands:
     lin_vel_x: [-1.0, 1.0]
     lin_vel_y: [-0.5, 0.5]

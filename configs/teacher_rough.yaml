@@ -16,6 +16,9 @@ env:
   num_envs: 256
   episode_length_s: 10.0   # 20 s gave the particle filters one update per ~50 iterations (n_traj per particle)
   decimation: 4
+  # Joints driven by the actuator network fitted to the SEA drive proxy (export/anymal_c/actuators/PROVENANCE.md;
+  # DESIGN section 6), evaluated inside the physics step. `env.actuator.type=pd` gives ideal PD joints.
+  actuator: {type: net, path: export/anymal_c/actuators/sea_fit.pt}
   terrain: curriculum:hills,steps,stairs   # env i gets type i % 3; parameters from that type's particle filter
   terrain_edge_margin: 0.5
   curriculum: {}                           # overrides of terrains/curriculum.yaml, e.g. {n_evaluate: 10}

@@ -14,6 +14,7 @@ rounding), so consecutive calls behave like one continuous simulation.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -87,6 +88,8 @@ class BatchedSim:
         self.record: list[np.ndarray] | None = None
         """If a list, every physics step's control vector (N, nu + 6 nbody + nuserdata) is appended (benchmark
         replay); with a callback, ctrl holds what it applied and userdata is zero, so a replay is bare physics."""
+        self.record_s = 0.0
+        """Seconds spent copying into `record` (the benchmark subtracts it: training never records)."""
         self._control: dict[int, np.ndarray] = {}
         self._out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._servo_scale = np.ones((num_envs, model.nu))
@@ -125,11 +128,13 @@ class BatchedSim:
         self.sensordata[:] = sens[:, -1]
         self.time[:] = self.state[:, 0]
         if self.record is not None:
+            t0 = time.perf_counter()
             rec = control.copy()
             if self.callback is not None:
                 rec[:, :, :nu] = self.callback.applied(nstep)
                 rec[:, :, ud:] = 0.0
             self.record.extend(rec[:, s] for s in range(nstep))
+            self.record_s += time.perf_counter() - t0
         return states
 
     def step(self, torque_fn: TorqueFn, substeps: int) -> None:

@@ -49,7 +49,7 @@ def bench_sim(args: argparse.Namespace) -> dict:
     for _ in range(args.rounds):  # env and physics limit alternate, so machine noise hits both alike
         initial, initial_ws = sim.state.copy(), sim.warmstart.copy()
         # Time the env (policy inference excluded), recording every physics step's controls.
-        sim.record = []
+        sim.record, sim.record_s = [], 0.0
         env_time = 0.0
         with torch.inference_mode():
             for _ in range(args.steps):
@@ -57,6 +57,7 @@ def bench_sim(args: argparse.Namespace) -> dict:
                 t0 = time.perf_counter()
                 obs, *_ = env.step(a)
                 env_time += time.perf_counter() - t0
+        env_time -= sim.record_s   # the recording exists for the replay only
         controls = np.stack(sim.record)  # (steps × substeps, N, nu + 6 nbody)
         sim.record = None
         # Physics limit: one bare rollout of all envs from the same states through the same controls.

@@ -6,7 +6,7 @@ params:
   amplitude: {range: [0.2, 3.0], grid: 0.2, default: 1.0, easy: lo, doc: "peak-to-peak hill height (m)"}
 options:
   tile_size: 8.0
-  cell_size: 0.05
+  cell_size: 0.2       # DESIGN section 4 (Lee et al.): hills on a 0.2 m grid; roughness is per 0.2 m vertex
   octaves: 4
   persistence: 0.5
   footprint: 0.5

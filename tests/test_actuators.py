@@ -345,3 +345,17 @@ def test_native_net_matches_numpy_net_with_resets(pd_log):
         np.testing.assert_allclose(b.compute_torque(*x), a.compute_torque(*x), atol=1e-4)
     assert np.abs(a.compute_torque(*x)).max() > 1.0
     b.close()
+
+
+@pytest.mark.parametrize("config", ["teacher_flat", "teacher_rough"])
+def test_shipped_configs_drive_joints_with_the_sea_fitted_net_from_any_directory(config, tmp_path, monkeypatch):
+    from legged_lbc.config import load_config
+    from legged_lbc.training import TrainConfig
+
+    monkeypatch.chdir(tmp_path)   # the config's relative export/ path is read from the repository root
+    cfg = load_config(TrainConfig, REPO_ROOT / "configs" / f"{config}.yaml")
+    assert (cfg.env.actuator.type, cfg.env.actuator.path) == ("net", "export/anymal_c/actuators/sea_fit.pt")
+    act = make_actuator(cfg.env.actuator, 1, 12, cfg.env.sim.timestep, np.full(12, 80.0), np.full(12, 2.0), np.full(12, 80.0))
+    # a held 0.1 rad position error: the SEA-fitted net pushes towards the target, less stiffly than at rest
+    tau = steady(act, 0.1, 0.0, shape=(1, 12))
+    assert np.all(tau > 1.0) and np.all(tau < 80.0)

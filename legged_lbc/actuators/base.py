@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
+from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError
 
 
@@ -28,7 +30,9 @@ class ActuatorConfig:
     type: str = "pd"
     """pd | sea | net | reference_mlp | reference_lstm"""
     path: str = ""
-    """Network file for net / reference_mlp / reference_lstm."""
+    """Network file for net / reference_mlp / reference_lstm (SEA parameter YAML for sea); a relative path that
+    does not exist from the working directory is read from the repository root, so the shipped configs'
+    `export/...` paths work from anywhere."""
     native: bool = True
     """Evaluate the actuator inside MuJoCo's physics step, run by the physics threads: pd as MuJoCo position
     servos, net as a compiled C callback. False (or net without a C compiler): in numpy between physics steps
@@ -38,6 +42,13 @@ class ActuatorConfig:
         valid = ("pd", "sea", "net", "reference_mlp", "reference_lstm")
         if self.type not in valid:
             raise ConfigError(f"actuator.type '{self.type}' is unknown; valid types: {list(valid)}")
+
+
+def resolve_path(path: str) -> str:
+    """`path` if it exists or is absolute or empty, else the same relative path under the repository root."""
+    if not path or Path(path).is_absolute() or Path(path).exists():
+        return path
+    return str(REPO_ROOT / path)
 
 
 def make_actuator(cfg: ActuatorConfig, num_envs: int, num_joints: int, dt: float,
@@ -51,13 +62,14 @@ def make_actuator(cfg: ActuatorConfig, num_envs: int, num_joints: int, dt: float
     from legged_lbc.actuators.pd import PDActuator
 
     cfg.validate()
+    path = resolve_path(cfg.path)
     if cfg.type == "pd":
         return PDActuator(kp, kd, effort_limit)
     if cfg.type == "sea":
         from legged_lbc.actuators.sea import SEAActuator, SEAConfig
         from legged_lbc.config import load_config
 
-        sea_cfg = load_config(SEAConfig, cfg.path) if cfg.path else SEAConfig()
+        sea_cfg = load_config(SEAConfig, path) if path else SEAConfig()
         try:
             return SEAActuator(num_envs, num_joints, dt, kp, kd, effort_limit, sea_cfg)
         except ValueError as exc:
@@ -68,7 +80,7 @@ def make_actuator(cfg: ActuatorConfig, num_envs: int, num_joints: int, dt: float
         from legged_lbc.actuators.network import NetActuator, load_actuator_net
 
         try:
-            net = load_actuator_net(cfg.path)
+            net = load_actuator_net(path)
             if cfg.native:
                 from legged_lbc.actuators.native_net import NativeNetActuator, NativeUnavailable
 
@@ -82,5 +94,5 @@ def make_actuator(cfg: ActuatorConfig, num_envs: int, num_joints: int, dt: float
     from legged_lbc.actuators.reference import load_reference_lstm, load_reference_mlp
 
     if cfg.type == "reference_mlp":
-        return load_reference_mlp(cfg.path, num_envs, num_joints, dt, effort_limit)
-    return load_reference_lstm(cfg.path, num_envs, num_joints, effort_limit)
+        return load_reference_mlp(path, num_envs, num_joints, dt, effort_limit)
+    return load_reference_lstm(path, num_envs, num_joints, effort_limit)
