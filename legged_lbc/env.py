@@ -309,10 +309,11 @@ class LeggedEnv(VecEnv):
         """The terrain curriculum's state (JSON-able; empty without a curriculum), for checkpoints."""
         return {} if self.terrain_stage is None else self.terrain_stage.state_dict()
 
-    def load_curriculum_state(self, state: dict) -> None:
-        """Restore `curriculum_state()` (resume); a no-op without a curriculum."""
+    def load_curriculum_state(self, state: dict, restart_at: int | None = None) -> None:
+        """Restore `curriculum_state()` (resume; `restart_at`: fine-tuning, the iteration count starts anew there);
+        a no-op without a curriculum."""
         if self.terrain_stage is not None:
-            self.terrain_stage.load_state_dict(state)
+            self.terrain_stage.load_state_dict(state, restart_at)
 
     def save_curriculum_plots(self, folder) -> list:
         """PNGs of the curriculum's particle history (none without a curriculum)."""

@@ -218,13 +218,16 @@ class TerrainStage:
         """The filters' states by type name (empty without a curriculum)."""
         return {name: f.state_dict() for name, f in zip(self.names, self.filters)}
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore `state_dict()`; the terrain types must be the same as when it was saved."""
+    def load_state_dict(self, state: dict[str, Any], restart_at: int | None = None) -> None:
+        """Restore `state_dict()`; the terrain types must be the same as when it was saved. `restart_at`: the
+        iteration this run continues from when its count starts anew (`ParticleFilterCurriculum.restart_at`)."""
         if set(state) != set(self.names if self.filters else []):
             raise ConfigError(f"curriculum state has terrain types {sorted(state)}, this env {sorted(self.names)}; "
                               f"resume with the terrain setting the run was started with")
         for name, f in zip(self.names, self.filters):
             f.load_state_dict(state[name])
+            if restart_at is not None:
+                f.restart_at(restart_at)
 
     def save_plots(self, folder: str | Path) -> list[Path]:
         """One PNG of the particle history per terrain type: `curriculum_<type>.png`."""

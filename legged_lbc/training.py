@@ -186,7 +186,7 @@ class TeacherRunner(OnPolicyRunner):
         state = json.loads(state)
         if set(state) != set(current):
             return False
-        self.env.load_curriculum_state(state)
+        self.env.load_curriculum_state(state, restart_at=self.current_learning_iteration)
         return True
 
     def continue_learning_rate(self, path: str) -> None:

@@ -171,9 +171,18 @@ def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     runner3.load(str(tmp_path / "exported.pt"), load_cfg={"actor": True, "critic": True, "optimizer": False,
                                                           "iteration": False})
     assert env3.curriculum_state() != state
-    assert runner3.continue_curriculum(str(tmp_path / "exported.pt")) and env3.curriculum_state() == state
+    assert runner3.continue_curriculum(str(tmp_path / "exported.pt"))
+    continued = env3.curriculum_state()
+    for name, f in state.items():   # same particles; its clock restarts with the new run's iteration count
+        assert continued[name]["particles"] == f["particles"] and continued[name]["replay"] == f["replay"]
+        assert continued[name]["last_update"] == 0
+        assert [h["iteration"] for h in continued[name]["history"]] == [h["iteration"] - 5 for h in f["history"]]
     runner3.continue_learning_rate(str(tmp_path / "exported.pt"))
     assert runner3.alg.learning_rate == pytest.approx(3e-4)
+    for _ in range(6):                    # episodes of 5 steps end: trajectories for the filters
+        env3.step(_zero(env3))
+    runner3.logger.on_iteration(1, {})   # due at the new run's first iteration, not the old run's 6th
+    assert all(f.counts["updates"] == 2 for f in env3.terrain_stage.filters)
     env3.close()
 
 

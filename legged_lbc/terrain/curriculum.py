@@ -263,3 +263,12 @@ class ParticleFilterCurriculum:
         self.rng.bit_generator.state = state["rng"]
         self._window = collections.defaultdict(list)
         self._assigned = np.zeros(self.cfg.n_particle, dtype=np.int64)
+
+    def restart_at(self, iteration: int) -> None:
+        """Continue in a run whose iteration count starts anew (fine-tuning from another run's checkpoint): the
+        last update counts as done at `iteration`, and the history's iterations shift with it (earlier ones go
+        negative). Without this the filter would wait until the new run reached the old run's iteration."""
+        shift = iteration - self._last_update
+        self._last_update = iteration
+        for h in self.history:
+            h["iteration"] += shift
