@@ -54,6 +54,11 @@ class LeggedEnv(VecEnv):
             set_native_pd(r.model, r.ctrl_idx, np.full(12, r.cfg.kp), np.full(12, r.cfg.kd), r.effort_limit)
         separate = self.terrain_stage is not None or cfg.randomization.needs_models
         self.sim = BatchedSim(self.robot.model, cfg.num_envs, cfg.num_threads or None, separate_models=separate)
+        # The policy runs between env steps (training rollouts, evaluation, play, benchmarks): torch's OpenMP
+        # workers spin after each forward pass and took the cores from the physics threads (measured, 256 envs,
+        # 2 cores: rollout 3.7 ms per step slower with 2 torch threads than with 1). The training runner gives
+        # torch all cores for the PPO update only (training.TeacherRunner).
+        torch.set_num_threads(1)
         self.dt = cfg.policy_dt
         self.max_episode_length = int(round(cfg.episode_length_s / self.dt))
         self.terrain = FlatTerrain() if self.terrain_stage is None else self.terrain_stage.query

@@ -23,6 +23,7 @@ from legged_lbc.checkpoint import check_compatible, load_checkpoint, save_atomic
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
+from legged_lbc.sim import default_num_threads
 
 
 @dataclass
@@ -146,6 +147,21 @@ class TeacherRunner(OnPolicyRunner):
                                       is_distributed=False, gpu_world_size=1, gpu_global_rank=0, device="cpu",
                                       total=cfg.max_iterations, on_iteration=per_iteration)
         self.logger.git_status_repos = []
+        self._update_on_all_cores()
+
+    def _update_on_all_cores(self) -> None:
+        """The env keeps torch on one thread while it steps (its physics threads need the cores); the PPO
+        update, which runs while the physics is idle, gets all of them."""
+        update, cores = self.alg.update, default_num_threads()
+
+        def update_on_all_cores() -> dict:
+            torch.set_num_threads(cores)
+            try:
+                return update()
+            finally:
+                torch.set_num_threads(1)
+
+        self.alg.update = update_on_all_cores
 
     def obs_dims(self) -> dict[str, int]:
         return {k: int(v.shape[-1]) for k, v in self.env.get_observations().items()}

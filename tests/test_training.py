@@ -102,3 +102,35 @@ def test_fine_tuning_starts_gently_from_a_trained_teacher(tmp_path):
     assert const.sum() >= 10                                  # normals, thigh contacts, friction, push force
     assert torch.all(norm._std[0, const] == 1.0) and torch.all(norm._mean[0, const] == 0.0)
     assert torch.equal(norm._std[0, ~const], shipped["obs_normalizer._std"][0, ~const])
+
+
+def test_torch_uses_one_thread_while_the_env_steps_and_all_cores_for_the_update(tmp_path, monkeypatch):
+    from rsl_rl.algorithms import PPO
+
+    from legged_lbc.sim import default_num_threads
+    from legged_lbc.training import TeacherRunner
+
+    seen = []
+    ppo_update = PPO.update
+
+    def update_recording(self):
+        seen.append(("update", torch.get_num_threads()))
+        return ppo_update(self)
+
+    monkeypatch.setattr(PPO, "update", update_recording)
+    cfg = _cfg()
+    env = LeggedEnv(cfg.env)
+    assert torch.get_num_threads() == 1          # policy inference between steps leaves the cores to physics
+    runner = TeacherRunner(env, cfg, log_dir=None)
+    step = env.step
+
+    def step_recording(actions):
+        seen.append(("step", torch.get_num_threads()))
+        return step(actions)
+
+    monkeypatch.setattr(env, "step", step_recording)
+    runner.learn(2)
+    env.close()
+    assert [n for kind, n in seen if kind == "step"] == [1] * 16   # 2 iterations x 8 steps
+    assert [n for kind, n in seen if kind == "update"] == [default_num_threads()] * 2
+    assert torch.get_num_threads() == 1
