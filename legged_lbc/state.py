@@ -41,18 +41,18 @@ class RobotState:
     @classmethod
     def from_sim(cls, sim: BatchedSim, robot: Robot) -> "RobotState":
         qpos, qvel, sens = sim.qpos, sim.qvel, sim.sensordata
-        quat = qpos[:, 3:7] / np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True).clip(1e-9)
+        quat = qpos[:, 3:7]
+        quat = quat / np.sqrt((quat * quat).sum(axis=1, keepdims=True)).clip(1e-9)
         rot = quat_to_matrix(quat)
         lin_vel_w = qvel[:, :3].copy()
         n = qpos.shape[0]
-        gravity = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (n, 3))
         fa = robot.foot_force_adr
         force = -sens[:, fa[:, None] + np.arange(1, 4)]  # sensor reports the force the foot exerts
         adr = robot.body_contact_adr
         return cls(
             base_pos=qpos[:, :3].copy(), base_quat=quat, base_rot=rot,
             lin_vel_w=lin_vel_w, lin_vel_b=rotate_inverse(rot, lin_vel_w), ang_vel_b=qvel[:, 3:6].copy(),
-            gravity_b=rotate_inverse(rot, gravity),
+            gravity_b=-rot[:, 2, :],    # Rᵀ (0, 0, -1)
             q=qpos[:, robot.qpos_idx], qd=qvel[:, robot.qvel_idx],
             torque=sim.actuator_force[:, robot.ctrl_idx].copy(),
             foot_force_w=force, foot_contact=sens[:, fa] > 0,
