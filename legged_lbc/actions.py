@@ -20,14 +20,16 @@ class ActionStage:
         self.ftg = FootTrajectoryGenerator(num_envs, cfg.ftg, dt)
         self.default_q = robot.default_joint_pos
         self.lower, self.upper = robot.joint_range[:, 0], robot.joint_range[:, 1]
-        self.nominal_rel_hip = self.kin.nominal_foot_pos() - self.kin.hip_pos
+        self.nominal_foot = self.kin.nominal_foot_pos()
+        """(4, 3) foot positions in the base frame at the default pose."""
+        self.nominal_rel_hip = self.nominal_foot - self.kin.hip_pos
         self.num_actions = 12 if cfg.type == "joint_target" else 16
-        self.foot_targets = np.broadcast_to(self.kin.nominal_foot_pos(), (num_envs, 4, 3)).copy()
+        self.foot_targets = np.broadcast_to(self.nominal_foot, (num_envs, 4, 3)).copy()
         """(N, 4, 3) foot targets in the base frame of the last step (FTG types)."""
 
     def reset(self, env_ids: np.ndarray, rng: np.random.Generator) -> None:
         self.ftg.reset(env_ids, rng)
-        self.foot_targets[env_ids] = self.kin.nominal_foot_pos()
+        self.foot_targets[env_ids] = self.nominal_foot
 
     def joint_targets(self, actions: np.ndarray, base_quat: np.ndarray, commands: np.ndarray) -> np.ndarray:
         """(N, A) actions and (N, 3) commands → (N, 12) joint position targets in canonical order."""
@@ -44,7 +46,7 @@ class ActionStage:
         else:
             residuals = np.zeros((a.shape[0], 4, 3))
         if f.stride_from_command:
-            hip_xy = self.kin.nominal_foot_pos()[:, :2]  # (4, 2): v_hip = v + ω × r
+            hip_xy = self.nominal_foot[:, :2]  # (4, 2): v_hip = v + ω × r
             hip_vel = commands[:, None, :2] + commands[:, 2, None, None] * np.stack([-hip_xy[:, 1], hip_xy[:, 0]], -1)
             residuals[..., :2] += stride_offset(self.ftg.phase, self.ftg.frequencies(), hip_vel, f.max_stride)
         self.foot_targets = foot_targets_base(self.kin.hip_pos, self.nominal_rel_hip, dz, residuals, base_quat)
