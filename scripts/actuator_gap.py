@@ -3,7 +3,8 @@
 "hardware" (a proxy actuator)?
 
 Evaluates two teacher checkpoints — one trained with env.actuator.type=pd, one with net — on flat ground
-with the walking evaluation (scripts/evaluate.py's metrics), each (a) on its own training actuator and
+(or `--terrain SPEC`, as in scripts/evaluate.py: 0.6 m/s across the features, success by progress) with the
+walking evaluation (scripts/evaluate.py's metrics), each (a) on its own training actuator and
 (b) with the proxy actuator in its place, and writes a side-by-side table (JSON and Markdown).
 With --train, both teachers are first trained from --config (same seed and settings, only the actuator
 differs; the net teacher uses --actuator-net).
@@ -31,17 +32,18 @@ from legged_lbc.config import ConfigError
 
 COLUMNS = (("success_rate", "success", "{:.0%}"), ("fall_rate", "falls", "{:.0%}"),
            ("mean_lin_vel_error", "lin err [m/s]", "{:.3f}"), ("mean_yaw_rate_error", "yaw err [rad/s]", "{:.3f}"))
+PROGRESS_COLUMN = (("mean_progress_m", "progress [m]", "{:.2f}"),)
 
 
 def evaluate_checkpoint(path: str, actuator_overrides: list[str], episodes: int, seconds: float, seed: int,
-                        overrides: list[str]) -> dict:
+                        overrides: list[str], terrain: str = "flat") -> dict:
     """Walking metrics of a teacher checkpoint with its training config plus the given overrides."""
     from legged_lbc.env import LeggedEnv
     from legged_lbc.evaluation import eval_env_config, evaluate
     from legged_lbc.policy import checkpoint_train_config, load_policy
 
     cfg = checkpoint_train_config(path, overrides + actuator_overrides)
-    env = LeggedEnv(eval_env_config(cfg.env, episodes, seconds, seed))
+    env = LeggedEnv(eval_env_config(cfg.env, episodes, seconds, seed, terrain=terrain))
     try:
         result = evaluate(env, load_policy(path, env), seconds)
     finally:
@@ -79,28 +81,30 @@ def train_teachers(args: argparse.Namespace) -> tuple[str, str]:
 
 def markdown_table(report: dict) -> str:
     """Side-by-side Markdown table of a report from `run_gap`."""
-    head = "| teacher | evaluated on | " + " | ".join(c[1] for c in COLUMNS) + " | walks |"
+    columns = COLUMNS if report.get("terrain", "flat") == "flat" else COLUMNS + PROGRESS_COLUMN
+    head = "| teacher | evaluated on | " + " | ".join(c[1] for c in columns) + " | walks |"
     lines = [f"Actuator gap — proxy `{report['proxy']}`, {report['episodes']} episodes × {report['seconds']:g} s, "
-             "flat ground", "", head, "|" + "---|" * (len(COLUMNS) + 3)]
+             f"terrain `{report.get('terrain', 'flat')}`", "", head, "|" + "---|" * (len(columns) + 3)]
     for teacher, rows in report["results"].items():
         for where, r in rows.items():
             label = f"own ({r['actuator']})" if where == "own" else f"proxy ({report['proxy']})"
-            cells = " | ".join(fmt.format(r[key]) for key, _, fmt in COLUMNS)
+            cells = " | ".join(fmt.format(r[key]) for key, _, fmt in columns)
             lines.append(f"| {teacher} | {label} | {cells} | {'yes' if r['walks'] else 'no'} |")
     return "\n".join(lines) + "\n"
 
 
 def run_gap(proxy_spec: str, pd_policy: str, net_policy: str, episodes: int = 32, seconds: float = 10.0,
-            seed: int = 0, overrides: list[str] | None = None) -> dict:
+            seed: int = 0, overrides: list[str] | None = None, terrain: str = "flat") -> dict:
     """Evaluate both teachers on their own actuator and on the proxy; return the report dict."""
     proxy = parse_proxy(proxy_spec)
     proxy_overrides = [f"env.actuator.type={proxy.type}",
                        f"env.actuator.path={Path(proxy.path).resolve() if proxy.path else repr('')}"]
-    report: dict = {"proxy": proxy_spec, "episodes": episodes, "seconds": seconds, "seed": seed, "results": {}}
+    report: dict = {"proxy": proxy_spec, "terrain": terrain, "episodes": episodes, "seconds": seconds, "seed": seed,
+                    "results": {}}
     for teacher, path in (("pd-trained", pd_policy), ("net-trained", net_policy)):
         report["results"][teacher] = {
-            "own": evaluate_checkpoint(path, [], episodes, seconds, seed, overrides or []),
-            "proxy": evaluate_checkpoint(path, proxy_overrides, episodes, seconds, seed, overrides or []),
+            "own": evaluate_checkpoint(path, [], episodes, seconds, seed, overrides or [], terrain),
+            "proxy": evaluate_checkpoint(path, proxy_overrides, episodes, seconds, seed, overrides or [], terrain),
         }
         report["results"][teacher]["own"]["checkpoint"] = str(path)
     return report
@@ -114,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=32)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--terrain", default="flat", help="evaluation terrain: flat (random commands) or a spec "
+                        "TYPE[:key=value,...], e.g. steps:width=0.3,height=0.05")
     parser.add_argument("--json", help="write the report here")
     parser.add_argument("--md", help="write the Markdown table here")
     parser.add_argument("--train", action="store_true", help="train both teachers first (needs --actuator-net)")
@@ -135,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         elif not (args.pd_policy and args.net_policy):
             raise ConfigError("give --pd-policy and --net-policy, or --train to train both")
         report = run_gap(args.proxy, args.pd_policy, args.net_policy, args.episodes, args.seconds, args.seed,
-                         args.overrides)
+                         args.overrides, args.terrain)
     except (ConfigError, CheckpointError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

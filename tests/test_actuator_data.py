@@ -170,6 +170,11 @@ def test_actuator_gap_table_and_arguments(capsys):
               "results": {"pd-trained": {"own": row, "proxy": {**row, "walks": False, "fall_rate": 0.5}}}}
     table = gap.markdown_table(report)
     assert "| pd-trained | own (pd) | 100% | 0% | 0.100 | 0.200 | yes |" in table
-    assert "| pd-trained | proxy (sea) | 100% | 50% |" in table
+    assert "| pd-trained | proxy (sea) | 100% | 50% |" in table and "terrain `flat`" in table
+    on_steps = {**report, "terrain": "steps:height=0.05",
+                "results": {"pd-trained": {"own": {**row, "mean_progress_m": 3.4}, "proxy": {**row, "mean_progress_m": 0.5}}}}
+    table = gap.markdown_table(on_steps)
+    assert "terrain `steps:height=0.05`" in table and "progress [m]" in table
+    assert "| pd-trained | proxy (sea) | 100% | 0% | 0.100 | 0.200 | 0.50 | yes |" in table
     assert gap.main(["--proxy", "sea"]) == 2 and "--pd-policy" in capsys.readouterr().err
     assert gap.main(["--proxy", "sea", "--train"]) == 2 and "--actuator-net" in capsys.readouterr().err

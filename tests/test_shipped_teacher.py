@@ -1,4 +1,5 @@
-"""Regression test of the shipped flat-ground teacher: it walks forward and turns without falling."""
+"""Regression tests of the shipped teachers: the flat one walks forward and turns without falling; the rough one
+crosses blocks and climbs low stairs."""
 
 from __future__ import annotations
 
@@ -20,3 +21,21 @@ def test_shipped_teacher_tracks_command(command):
     env.close()
     assert result.fall_rate == 0.0
     assert result.mean_lin_vel_error < 0.15
+
+
+ROUGH_TEACHER = REPO_ROOT / "export" / "anymal_c" / "teacher_rough.pt"
+
+
+@pytest.mark.parametrize("terrain, min_success", [
+    ("steps:width=0.3,height=0.10", 0.68),                      # measured 13/16 (32 episodes, seed 123: 0.91)
+    ("stairs:step_height=0.08,step_width=0.3,direction=up", 0.6),  # measured 12/16; 0.10 m: 1/16 (issue #4 open)
+], ids=["steps_10cm", "stairs_up_8cm"])
+def test_shipped_rough_teacher_crosses(terrain, min_success):
+    """The rough teacher (trained through the SEA-fitted actuator net) at 0.6 m/s forward, 16 episodes × 10 s."""
+    cfg = checkpoint_train_config(ROUGH_TEACHER)
+    assert cfg.env.actuator.type == "net"
+    env = LeggedEnv(eval_env_config(cfg.env, 16, 10.0, seed=5, terrain=terrain))
+    result = evaluate(env, load_policy(ROUGH_TEACHER, env), 10.0)
+    env.close()
+    assert result.success_rate >= min_success
+    assert result.mean_progress_m > 3.0
