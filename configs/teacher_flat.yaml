@@ -10,9 +10,10 @@ env:
   num_envs: 256
   episode_length_s: 20.0
   decimation: 4
-  # Joints driven by the actuator network fitted to the SEA drive proxy (export/anymal_c/actuators/PROVENANCE.md;
-  # DESIGN section 6), evaluated inside the physics step. `env.actuator.type=pd` gives ideal PD joints.
-  actuator: {type: net, path: export/anymal_c/actuators/sea_fit.pt}
+  # Ideal PD joints: this config bootstraps a gait from scratch. Through the SEA-fitted actuator net from scratch
+  # the teacher did not learn to track (lin err 0.60 m/s after 1000 iterations, vs 0.15 reached at iteration 839
+  # with PD; `benchmark.py walk`, session 4). configs/teacher_rough.yaml fine-tunes through the net.
+  actuator: {type: pd}
   commands:
     lin_vel_x: [-1.0, 1.0]
     lin_vel_y: [-0.5, 0.5]

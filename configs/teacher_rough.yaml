@@ -17,7 +17,8 @@ env:
   episode_length_s: 10.0   # 20 s gave the particle filters one update per ~50 iterations (n_traj per particle)
   decimation: 4
   # Joints driven by the actuator network fitted to the SEA drive proxy (export/anymal_c/actuators/PROVENANCE.md;
-  # DESIGN section 6), evaluated inside the physics step. `env.actuator.type=pd` gives ideal PD joints.
+  # DESIGN section 6), evaluated inside the physics step: the teacher the student imitates and the robot runs.
+  # Start it from the flat (PD) teacher with --init-from. `env.actuator.type=pd` gives ideal PD joints.
   actuator: {type: net, path: export/anymal_c/actuators/sea_fit.pt}
   terrain: curriculum:hills,steps,stairs   # env i gets type i % 3; parameters from that type's particle filter
   terrain_edge_margin: 0.5

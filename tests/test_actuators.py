@@ -347,13 +347,12 @@ def test_native_net_matches_numpy_net_with_resets(pd_log):
     b.close()
 
 
-@pytest.mark.parametrize("config", ["teacher_flat", "teacher_rough"])
-def test_shipped_configs_drive_joints_with_the_sea_fitted_net_from_any_directory(config, tmp_path, monkeypatch):
+def test_rough_teacher_config_drives_joints_with_the_sea_fitted_net_from_any_directory(tmp_path, monkeypatch):
     from legged_lbc.config import load_config
     from legged_lbc.training import TrainConfig
 
     monkeypatch.chdir(tmp_path)   # the config's relative export/ path is read from the repository root
-    cfg = load_config(TrainConfig, REPO_ROOT / "configs" / f"{config}.yaml")
+    cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_rough.yaml")
     assert (cfg.env.actuator.type, cfg.env.actuator.path) == ("net", "export/anymal_c/actuators/sea_fit.pt")
     act = make_actuator(cfg.env.actuator, 1, 12, cfg.env.sim.timestep, np.full(12, 80.0), np.full(12, 2.0), np.full(12, 80.0))
     # a held 0.1 rad position error: the SEA-fitted net pushes towards the target, less stiffly than at rest
