@@ -48,18 +48,15 @@ def run_sweep(policy_path: str, names: list[str], points: int, episodes: int, se
     """Rows {sweep, terrain, param, value, success_rate, fall_rate, mean_progress_m} for every point."""
     from tqdm import tqdm
 
-    from legged_lbc.env import LeggedEnv
-    from legged_lbc.evaluation import eval_env_config, evaluate
-    from legged_lbc.policy import checkpoint_train_config, load_policy
+    from legged_lbc.evaluation import evaluate_checkpoint
+    from legged_lbc.policy import checkpoint_train_config
 
     base = checkpoint_train_config(policy_path).env
     jobs = [(SWEEPS[n], v) for n in names for v in SWEEPS[n].values(points)]
     rows = []
     for sweep, value in tqdm(jobs, desc="sweep", unit="point", disable=not progress, dynamic_ncols=True):
         spec = sweep.spec(value)
-        env = LeggedEnv(eval_env_config(base, episodes, seconds, seed, terrain=spec))
-        result = evaluate(env, load_policy(policy_path, env), seconds)
-        env.close()
+        result = evaluate_checkpoint(policy_path, base, episodes, seconds, seed, terrain=spec)
         rows.append({"sweep": sweep.name, "terrain": spec, "param": sweep.param, "value": value,
                      "success_rate": result.success_rate, "fall_rate": result.fall_rate,
                      "mean_progress_m": result.mean_progress_m})

@@ -72,6 +72,19 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
     return cfg
 
 
+def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, seed: int, terrain: str | None = None,
+                        command: tuple[float, float, float] | None = None, push: float = 0.0) -> EvalResult:
+    """`evaluate` the policy saved at `path` in a fresh evaluation env built from `base` (its training env config,
+    with any overrides) by `eval_env_config`; the env is closed afterwards."""
+    from legged_lbc.policy import load_policy
+
+    env = LeggedEnv(eval_env_config(base, episodes, seconds, seed, terrain))
+    try:
+        return evaluate(env, load_policy(path, env), seconds, command, push=push)
+    finally:
+        env.close()
+
+
 def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float, float] | None = None,
              on_step=None, push: float = 0.0) -> EvalResult:
     """Run every env of `env` for `seconds` from a fresh reset; an env that falls counts as failed and

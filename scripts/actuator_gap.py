@@ -38,16 +38,11 @@ PROGRESS_COLUMN = (("mean_progress_m", "progress [m]", "{:.2f}"),)
 def evaluate_checkpoint(path: str, actuator_overrides: list[str], episodes: int, seconds: float, seed: int,
                         overrides: list[str], terrain: str = "flat") -> dict:
     """Walking metrics of a teacher checkpoint with its training config plus the given overrides."""
-    from legged_lbc.env import LeggedEnv
-    from legged_lbc.evaluation import eval_env_config, evaluate
-    from legged_lbc.policy import checkpoint_train_config, load_policy
+    from legged_lbc.evaluation import evaluate_checkpoint
+    from legged_lbc.policy import checkpoint_train_config
 
     cfg = checkpoint_train_config(path, overrides + actuator_overrides)
-    env = LeggedEnv(eval_env_config(cfg.env, episodes, seconds, seed, terrain=terrain))
-    try:
-        result = evaluate(env, load_policy(path, env), seconds)
-    finally:
-        env.close()
+    result = evaluate_checkpoint(path, cfg.env, episodes, seconds, seed, terrain)
     out = result.as_dict()
     out.update({"walks": result.walks(), "actuator": cfg.env.actuator.type, "actuator_path": cfg.env.actuator.path})
     return out

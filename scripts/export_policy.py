@@ -18,9 +18,8 @@ from pathlib import Path
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.checkpoint import load_checkpoint, save_atomic
-from legged_lbc.env import LeggedEnv
-from legged_lbc.evaluation import eval_env_config, evaluate
-from legged_lbc.policy import checkpoint_train_config, load_policy
+from legged_lbc.evaluation import evaluate_checkpoint
+from legged_lbc.policy import checkpoint_train_config
 
 
 def _git_commit() -> str:
@@ -66,10 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = checkpoint_train_config(out)
 
     def evaluate_on(terrain: str):
-        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.eval_seed, terrain=terrain))
-        res = evaluate(env, load_policy(out, env), args.seconds)
-        env.close()
-        return res
+        return evaluate_checkpoint(out, cfg.env, args.episodes, args.seconds, args.eval_seed, terrain)
 
     result = evaluate_on("flat")
     terrain_lines = []

@@ -6,19 +6,15 @@ from __future__ import annotations
 import pytest
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.env import LeggedEnv
-from legged_lbc.evaluation import eval_env_config, evaluate
-from legged_lbc.policy import checkpoint_train_config, load_policy
+from legged_lbc.evaluation import evaluate_checkpoint
+from legged_lbc.policy import checkpoint_train_config
 
 TEACHER = REPO_ROOT / "export" / "anymal_c" / "teacher_flat.pt"
 
 
 @pytest.mark.parametrize("command", [(0.6, 0.0, 0.0), (0.4, 0.0, 0.6)], ids=["forward", "turn"])
 def test_shipped_teacher_tracks_command(command):
-    cfg = checkpoint_train_config(TEACHER)
-    env = LeggedEnv(eval_env_config(cfg.env, 8, 10.0, seed=5))
-    result = evaluate(env, load_policy(TEACHER, env), 10.0, command=command)
-    env.close()
+    result = evaluate_checkpoint(TEACHER, checkpoint_train_config(TEACHER).env, 8, 10.0, seed=5, command=command)
     assert result.fall_rate == 0.0
     assert result.mean_lin_vel_error < 0.15
 
@@ -34,8 +30,6 @@ def test_shipped_rough_teacher_crosses(terrain, min_success):
     """The rough teacher (trained through the SEA-fitted actuator net) at 0.6 m/s forward, 16 episodes × 10 s."""
     cfg = checkpoint_train_config(ROUGH_TEACHER)
     assert cfg.env.actuator.type == "net"
-    env = LeggedEnv(eval_env_config(cfg.env, 16, 10.0, seed=5, terrain=terrain))
-    result = evaluate(env, load_policy(ROUGH_TEACHER, env), 10.0)
-    env.close()
+    result = evaluate_checkpoint(ROUGH_TEACHER, cfg.env, 16, 10.0, seed=5, terrain=terrain)
     assert result.success_rate >= min_success
     assert result.mean_progress_m > 3.0
