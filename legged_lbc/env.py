@@ -314,11 +314,11 @@ class LeggedEnv(VecEnv):
         """The terrain curriculum's state (JSON-able; empty without a curriculum), for checkpoints."""
         return {} if self.terrain_stage is None else self.terrain_stage.state_dict()
 
-    def load_curriculum_state(self, state: dict, restart_at: int | None = None) -> None:
-        """Restore `curriculum_state()` (resume; `restart_at`: fine-tuning, the iteration count starts anew there);
-        a no-op without a curriculum."""
+    def load_curriculum_state(self, state: dict, restart_at: int | None = None, by_type: bool = False) -> None:
+        """Restore `curriculum_state()` (resume; `restart_at`: fine-tuning, the iteration count starts anew there;
+        `by_type`: filters may come from another mix of the same terrain types); a no-op without a curriculum."""
         if self.terrain_stage is not None:
-            self.terrain_stage.load_state_dict(state, restart_at)
+            self.terrain_stage.load_state_dict(state, restart_at, by_type)
 
     def save_curriculum_plots(self, folder) -> list:
         """PNGs of the curriculum's particle history (none without a curriculum)."""

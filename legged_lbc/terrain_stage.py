@@ -218,9 +218,13 @@ class TerrainStage:
         """The filters' states by type name (empty without a curriculum)."""
         return {name: f.state_dict() for name, f in zip(self.names, self.filters)}
 
-    def load_state_dict(self, state: dict[str, Any], restart_at: int | None = None) -> None:
+    def load_state_dict(self, state: dict[str, Any], restart_at: int | None = None, by_type: bool = False) -> None:
         """Restore `state_dict()`; the terrain types must be the same as when it was saved. `restart_at`: the
-        iteration this run continues from when its count starts anew (`ParticleFilterCurriculum.restart_at`)."""
+        iteration this run continues from when its count starts anew (`ParticleFilterCurriculum.restart_at`).
+        `by_type` (fine-tuning with another mix of the same types, e.g. `curriculum:hills,stairs,steps,hills`
+        after `rough`): a filter without a saved one of its name starts from the first saved filter of its type."""
+        if by_type:
+            state = self._by_type(state)
         if set(state) != set(self.names if self.filters else []):
             raise ConfigError(f"curriculum state has terrain types {sorted(state)}, this env {sorted(self.names)}; "
                               f"resume with the terrain setting the run was started with")
@@ -228,6 +232,16 @@ class TerrainStage:
             f.load_state_dict(state[name])
             if restart_at is not None:
                 f.restart_at(restart_at)
+
+    def _by_type(self, state: dict[str, Any]) -> dict[str, Any]:
+        first_of_type: dict[str, Any] = {}
+        for saved_name, saved in state.items():
+            first_of_type.setdefault(saved_name.rstrip("0123456789"), saved)
+        out = {}
+        for name, spec in zip(self.names, self.specs):
+            if name in state or spec.name in first_of_type:
+                out[name] = state.get(name, first_of_type.get(spec.name))
+        return out
 
     def save_plots(self, folder: str | Path) -> list[Path]:
         """One PNG of the particle history per terrain type: `curriculum_<type>.png`."""

@@ -193,16 +193,15 @@ class TeacherRunner(OnPolicyRunner):
         return infos
 
     def continue_curriculum(self, path: str) -> bool:
-        """Fine-tuning: take over the checkpoint's terrain curriculum if it ran the same terrain types (e.g.
-        continuing a shipped rough teacher); False (fresh curriculum) otherwise."""
+        """Fine-tuning: take over the checkpoint's terrain curriculum if it ran the same terrain types, in any
+        mix (e.g. continuing a shipped rough teacher with more stairs envs); False (fresh curriculum) otherwise."""
         state = (load_checkpoint(path).get("infos") or {}).get("curriculum")
-        current = self.env.curriculum_state()
-        if not state or not current:
+        if not state or not self.env.curriculum_state():
             return False
-        state = json.loads(state)
-        if set(state) != set(current):
+        try:
+            self.env.load_curriculum_state(json.loads(state), restart_at=self.current_learning_iteration, by_type=True)
+        except ConfigError:
             return False
-        self.env.load_curriculum_state(state, restart_at=self.current_learning_iteration)
         return True
 
     def continue_learning_rate(self, path: str) -> None:

@@ -185,6 +185,19 @@ def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     assert all(f.counts["updates"] == 2 for f in env3.terrain_stage.filters)
     env3.close()
 
+    # Another mix of the same types (more stairs envs): every filter starts from its type's saved one.
+    for terrain, kept in (("curriculum:hills,stairs,steps,stairs", True), ("curriculum:hills,slippery_hills", False)):
+        cfg.env.terrain, cfg.env.num_envs = terrain, 4
+        env4 = LeggedEnv(cfg.env)
+        runner4 = TeacherRunner(env4, cfg, log_dir=None)
+        assert runner4.continue_curriculum(str(tmp_path / "exported.pt")) == kept
+        if kept:
+            mixed = env4.curriculum_state()
+            assert sorted(mixed) == ["hills", "stairs1", "stairs3", "steps"]
+            for name, saved in (("hills", "hills"), ("stairs1", "stairs"), ("stairs3", "stairs"), ("steps", "steps")):
+                assert mixed[name]["particles"] == state[saved]["particles"]
+        env4.close()
+
 
 def test_randomization_friction_mass_motor_encoder_noise_per_env():
     r = RandomizationConfig()
