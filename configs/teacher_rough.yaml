@@ -20,7 +20,8 @@ env:
   # DESIGN section 6), evaluated inside the physics step: the teacher the student imitates and the robot runs.
   # Start it from the flat (PD) teacher with --init-from. `env.actuator.type=pd` gives ideal PD joints.
   actuator: {type: net, path: export/anymal_c/actuators/sea_fit.pt}
-  terrain: curriculum:hills,steps,stairs   # env i gets type i % 3; parameters from that type's particle filter
+  # env i gets type i % 5 (40 % hills, 40 % stairs, 20 % steps); parameters from that type's particle filter
+  terrain: curriculum:hills,stairs,steps,hills,stairs
   terrain_edge_margin: 0.5
   curriculum: {}                           # overrides of terrains/curriculum.yaml, e.g. {n_evaluate: 10}
   commands:
@@ -33,6 +34,10 @@ env:
     ftg:
       initial_phase: trot
       stride_from_command: true
+      swing_height: 0.2      # DESIGN section 3 (Lee et al.); 0.12 left the feet at 0.12 m risers (stairs up: stuck)
+  # Falls are base contact or tilt (legged_gym's ANYmal setup); thigh and shank contacts are penalized
+  # (body_collision), not terminal: knees touch stair edges and hill flanks while the robot walks on.
+  terminations: {thigh_contact: false}
   randomization:
     friction: {enabled: true, mean: 0.7, std: 0.2, min: 0.1, per_foot: true}
     added_mass_kg: [-2.0, 5.0]

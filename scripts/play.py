@@ -38,13 +38,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value (as in evaluate.py)")
     args = parser.parse_args(argv)
     try:
         if args.terrain.strip() != "flat":
             specs, is_curriculum = parse_terrain(args.terrain)
             if is_curriculum or len(specs) != 1:
                 raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {args.terrain!r}")
-        cfg = checkpoint_train_config(args.policy)
+        cfg = checkpoint_train_config(args.policy, args.overrides)
         env = LeggedEnv(eval_env_config(cfg.env, 1, args.seconds, args.seed, terrain=args.terrain))
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))

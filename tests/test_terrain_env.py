@@ -317,3 +317,16 @@ def test_play_renders_the_terrain_tile(tmp_path):
     frames = np.stack([f for f in imageio.get_reader(video)])   # list() trips on its len() of inf
     assert frames.shape[0] >= 10 and frames.shape[1:3] == (120, 160)
     assert frames.std() > 10          # not a blank image
+
+
+def test_play_applies_env_overrides(capsys):
+    """play.py takes env overrides like evaluate.py: an unknown key is an error that names it."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("play", REPO_ROOT / "scripts" / "play.py")
+    play = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(play)
+    with pytest.raises(SystemExit):
+        play.main(["--policy", str(REPO_ROOT / "export/anymal_c/teacher_flat.pt"), "--video", "unused.mp4",
+                   "env.actions.ftg.no_such_key=0.2"])
+    assert "unknown config key 'env.actions.ftg.no_such_key'" in capsys.readouterr().err
