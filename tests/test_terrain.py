@@ -44,12 +44,15 @@ def test_default_resolutions() -> None:
 
 def test_hills_amplitude_roughness_and_regeneration() -> None:
     smooth = G.hills(rng(1), roughness=0.0, frequency=0.6, amplitude=1.5)
-    assert np.ptp(smooth.heights) == pytest.approx(1.5, abs=1e-9)
     assert abs(smooth.heights[80, 80]) < 1e-12                      # spawn point at z = 0
+    # amplitude is the full scale of the [0, 1] fractal noise (raisim's zScale): heights scale with it, a tile
+    # spans less than it, about half of it on average
+    np.testing.assert_allclose(G.hills(rng(1), 0.0, 0.6, 3.0).heights, 2 * smooth.heights, atol=1e-12)
+    ptps = [np.ptp(G.hills(rng(i), 0.0, 0.6, 1.5).heights) for i in range(20)]
+    assert max(ptps) < 1.5 and 0.35 * 1.5 < np.mean(ptps) < 0.65 * 1.5
     rough = G.hills(rng(1), roughness=0.03, frequency=0.6, amplitude=1.5)
     diff = rough.heights - smooth.heights                           # same seed: same smooth part
     assert np.abs(diff).max() <= 0.03 and np.abs(diff).max() > 0.025
-    assert np.ptp(rough.heights) == pytest.approx(1.5, abs=0.06)
     assert not np.allclose(G.hills(rng(2), 0.0, 0.6, 1.5).heights, smooth.heights)
     # higher frequency: steeper on average for the same amplitude
     lo = np.abs(np.diff(G.hills(rng(3), 0.0, 0.2, 1.0).heights, axis=1)).mean()
@@ -209,7 +212,7 @@ def check_within_cell_tolerance(hf: G.Heightfield, model: mujoco.MjModel, data: 
 
 
 def test_height_at_smooth_hills_tight() -> None:
-    hf = G.hills(rng(9), roughness=0.0, frequency=0.5, amplitude=1.0)
+    hf = G.hills(rng(9), roughness=0.0, frequency=0.5, amplitude=1.0, octaves=2)   # no octave finer than the grid
     model, data = compile_with(hf)
     xy = rng(10).uniform(-3.9, 3.9, size=(300, 2))
     check_within_cell_tolerance(hf, model, data, xy)

@@ -87,42 +87,52 @@ def flat(rng: np.random.Generator, tile_size: float = 8.0, cell_size: float = 0.
     return _finish(np.zeros((n, n)), cell_size, xs, ys, (0.0, 0.0), footprint, _friction(rng, friction), "flat", {})
 
 
-def _smooth_lattice_weights(coords: np.ndarray, freq: float, phase: float) -> np.ndarray:
-    """(len(coords), n_lattice) interpolation matrix for 1-D value noise with a quintic fade."""
-    u = (coords - coords[0]) * freq + phase
-    i = np.floor(u).astype(int)
-    t = u - i
-    t = t * t * t * (t * (t * 6 - 15) + 10)
-    w = np.zeros((len(coords), i.max() + 2))
-    rows = np.arange(len(coords))
-    w[rows, i] = 1 - t
-    w[rows, i + 1] = t
-    return w
+PERLIN_GRADIENTS = np.array([(1, 1), (-1, 1), (1, -1), (-1, -1), (1, 0), (-1, 0), (1, 0), (-1, 0),
+                             (0, 1), (0, -1), (0, 1), (0, -1), (1, 1), (0, -1), (-1, 1), (0, -1)], dtype=np.float64)
+"""Ken Perlin's 16 improved-noise gradients in the z = 0 plane (raisim's `PerlinNoise::Grad` sampled at z = 0)."""
 
 
-def fractal_noise(rng: np.random.Generator, xs: np.ndarray, ys: np.ndarray, frequency: float, octaves: int = 4,
-                  persistence: float = 0.5, lacunarity: float = 2.0) -> np.ndarray:
-    """Fractal value noise on the (ys, xs) grid, normalised to [0, 1]. Separable: H = Wy V Wx^T per octave."""
+def perlin_noise(rng: np.random.Generator, xs: np.ndarray, ys: np.ndarray, frequency: float) -> np.ndarray:
+    """2-D Perlin gradient noise on the (ys, xs) grid, lattice spacing 1 / `frequency` m, values in about
+    [-1, 1] (0 at lattice points); a random lattice offset and one random gradient per lattice point."""
+    u = (xs - xs[0]) * frequency + rng.uniform(0, 1)
+    v = (ys - ys[0]) * frequency + rng.uniform(0, 1)
+    iu, iv = np.floor(u).astype(int), np.floor(v).astype(int)
+    fu, fv = u - iu, v - iv
+    grad = PERLIN_GRADIENTS[rng.integers(0, len(PERLIN_GRADIENTS), size=(iv.max() + 2, iu.max() + 2))]
+    fade = lambda t: t * t * t * (t * (t * 6 - 15) + 10)  # noqa: E731
+    su, sv = fade(fu)[None, :], fade(fv)[:, None]
+    corner = lambda du, dv: (grad[(iv + dv)[:, None], (iu + du)[None, :], 0] * (fu - du)[None, :]  # noqa: E731
+                             + grad[(iv + dv)[:, None], (iu + du)[None, :], 1] * (fv - dv)[:, None])
+    bottom = corner(0, 0) + su * (corner(1, 0) - corner(0, 0))
+    top = corner(0, 1) + su * (corner(1, 1) - corner(0, 1))
+    return bottom + sv * (top - bottom)
+
+
+def fractal_noise(rng: np.random.Generator, xs: np.ndarray, ys: np.ndarray, frequency: float, octaves: int = 5,
+                  gain: float = 0.45, lacunarity: float = 3.0) -> np.ndarray:
+    """Fractal Perlin noise in [0, 1] as raisim's `TerrainGenerator` (used by Lee et al. 2020) makes it:
+    0.5 + 0.5 · Σ gainⁱ · perlin(lacunarityⁱ · frequency · x) / Σ gainⁱ. It is not stretched to fill [0, 1]: a
+    tile's peak-to-peak height is about half the full scale."""
     out = np.zeros((len(ys), len(xs)))
-    amp, freq = 1.0, frequency
+    amp, freq, bound = 1.0, frequency, 0.0
     for _ in range(octaves):
-        wx = _smooth_lattice_weights(xs, freq, rng.uniform(0, 1))
-        wy = _smooth_lattice_weights(ys, freq, rng.uniform(0, 1))
-        lattice = rng.uniform(-1.0, 1.0, size=(wy.shape[1], wx.shape[1]))
-        out += amp * (wy @ lattice @ wx.T)
-        amp *= persistence
+        out += amp * perlin_noise(rng, xs, ys, freq)
+        bound += amp
+        amp *= gain
         freq *= lacunarity
-    ptp = out.max() - out.min()
-    return (out - out.min()) / ptp if ptp > 0 else np.zeros_like(out)
+    return 0.5 + 0.5 * out / bound
 
 
 def hills(rng: np.random.Generator, roughness: float = 0.0, frequency: float = 0.2, amplitude: float = 0.2,
-          tile_size: float = 8.0, cell_size: float = 0.05, octaves: int = 4, persistence: float = 0.5,
-          footprint: float = 0.5, friction: dict[str, float] | None = None, _type: str = "hills") -> Heightfield:
-    """Fractal hills: peak-to-peak `amplitude` (m) at base `frequency` (1/m) plus uniform roughness noise
-    U[-roughness, roughness]; shifted so the smooth surface is at z = 0 at the spawn point (0, 0)."""
+          tile_size: float = 8.0, cell_size: float = 0.05, octaves: int = 5, gain: float = 0.45,
+          lacunarity: float = 3.0, footprint: float = 0.5, friction: dict[str, float] | None = None,
+          _type: str = "hills") -> Heightfield:
+    """Fractal hills: `amplitude` (m) × fractal Perlin noise in [0, 1] at base `frequency` (1/m) — raisim's
+    `zScale` convention — plus uniform roughness noise U[-roughness, roughness]; shifted so the smooth surface
+    is at z = 0 at the spawn point (0, 0)."""
     n, xs, ys = _grid(tile_size, cell_size)
-    smooth = amplitude * fractal_noise(rng, xs, ys, frequency, octaves, persistence)
+    smooth = amplitude * fractal_noise(rng, xs, ys, frequency, octaves, gain, lacunarity)
     smooth -= smooth[n // 2, n // 2]
     heights = smooth + rng.uniform(-roughness, roughness, size=smooth.shape)
     params = {"roughness": roughness, "frequency": frequency, "amplitude": amplitude}
@@ -130,11 +140,12 @@ def hills(rng: np.random.Generator, roughness: float = 0.0, frequency: float = 0
 
 
 def slippery_hills(rng: np.random.Generator, roughness: float = 0.0, frequency: float = 0.2, amplitude: float = 0.2,
-                   tile_size: float = 8.0, cell_size: float = 0.05, octaves: int = 4, persistence: float = 0.5,
-                   footprint: float = 0.5, friction: dict[str, float] | None = None) -> Heightfield:
+                   tile_size: float = 8.0, cell_size: float = 0.05, octaves: int = 5, gain: float = 0.45,
+                   lacunarity: float = 3.0, footprint: float = 0.5,
+                   friction: dict[str, float] | None = None) -> Heightfield:
     """Hills with a low friction, N(0.3, 0.1) clipped >= 0.1 unless `friction` says otherwise."""
     friction = {"mean": 0.3, "std": 0.1, "min": 0.1, **(friction or {})}
-    return hills(rng, roughness, frequency, amplitude, tile_size, cell_size, octaves, persistence, footprint,
+    return hills(rng, roughness, frequency, amplitude, tile_size, cell_size, octaves, gain, lacunarity, footprint,
                  friction, _type="slippery_hills")
 
 
