@@ -17,7 +17,9 @@ class CommandSampler:
         self.fixed: np.ndarray | None = None
         """If set (3,), every env gets this command (evaluation, play)."""
         self.forward_only: np.ndarray | None = None
-        """If set (N,) bool, those envs' sampled commands walk forward without turning (vx >= 0, ωz = 0)."""
+        """If set (N,) bool, those envs' commands walk forward (vx >= 0) and their ωz holds `heading`."""
+        self.heading = np.zeros(num_envs)
+        """(N,) world yaw the forward-only envs keep (the tile's forward direction, set at reset)."""
 
     def resample(self, env_ids: np.ndarray) -> None:
         """Draw new commands and timers for `env_ids`."""
@@ -38,12 +40,22 @@ class CommandSampler:
             cmd[fwd, 2] = 0.0
         self.commands[env_ids] = cmd
 
-    def step(self) -> np.ndarray:
-        """Advance timers by one policy step; resample expired ones. Returns the (N,) changed mask."""
+    def step(self, yaw: np.ndarray | None = None) -> np.ndarray:
+        """Advance timers by one policy step; resample expired ones; with the base `yaw` (N,), steer the
+        forward-only envs back to their heading. Returns the (N,) mask of resampled envs."""
         self.time_left -= self.dt
         changed = self.time_left <= 0
         self.resample(np.flatnonzero(changed))
+        if yaw is not None and self.forward_only is not None:
+            self.hold_heading(yaw)
         return changed
+
+    def hold_heading(self, yaw: np.ndarray) -> None:
+        """ωz of the moving forward-only envs = heading_gain × (heading − yaw), wrapped and clipped."""
+        steer = self.forward_only & self.commands[:, :2].any(axis=1)
+        error = np.angle(np.exp(1j * (self.heading[steer] - yaw[steer])))
+        lo, hi = self.cfg.ang_vel_z
+        self.commands[steer, 2] = np.clip(self.cfg.heading_gain * error, lo, hi)
 
     @property
     def is_zero(self) -> np.ndarray:

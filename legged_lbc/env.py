@@ -116,9 +116,10 @@ class LeggedEnv(VecEnv):
         self.obs_builder.update_history(self._measured_q(), self.state.qd, self.joint_targets)
         self._ep_len += 1
         self._track_errors()
+        yaw = yaw_of(self.state.base_rot)
         if self.terrain_stage is not None:
-            self.terrain_stage.track(self.state.lin_vel_w, self.commands.commands, yaw_of(self.state.base_rot))
-        self.commands.step()
+            self.terrain_stage.track(self.state.lin_vel_w, self.commands.commands, yaw)
+        self.commands.step(yaw)
 
         diverged = self.sim.diverged.copy()
         terminated = self._terminations() | diverged
@@ -260,6 +261,7 @@ class LeggedEnv(VecEnv):
             qpos[:, :2] = spawn.xy
             qpos[:, 2] += spawn.z
             qpos[spawn.directional, 3:7] = yaw_quat(spawn.yaw[spawn.directional])
+            self.commands.heading[np.asarray(env_ids)[spawn.directional]] = spawn.yaw[spawn.directional]
         qvel = np.zeros((n, m.nv))
         qvel[:, :3] = self.rng.uniform(-init.base_lin_vel_noise, init.base_lin_vel_noise, (n, 3))
         qvel[:, 3:6] = self.rng.uniform(-init.base_ang_vel_noise, init.base_ang_vel_noise, (n, 3))

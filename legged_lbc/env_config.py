@@ -23,6 +23,9 @@ class CommandConfig:
     """Each env draws a new command after a time uniform in this range."""
     zero_prob: float = 0.1
     """Share of commands that are exactly zero (stand still)."""
+    heading_gain: float = 0.5
+    """On directional terrain (stairs) ωz holds the tile's heading: ωz = gain × heading error (rad/s per rad),
+    clipped to `ang_vel_z` (legged_gym's heading command); 0 leaves ωz at 0 there."""
 
     def validate(self) -> None:
         for key in ("lin_vel_x", "lin_vel_y", "ang_vel_z", "resample_time_s"):
@@ -31,6 +34,8 @@ class CommandConfig:
                 raise ConfigError(f"commands.{key} must be [low, high] with low <= high, got {lo_hi}")
         if not 0.0 <= self.zero_prob <= 1.0:
             raise ConfigError(f"commands.zero_prob must be in [0, 1], got {self.zero_prob}")
+        if self.heading_gain < 0.0:
+            raise ConfigError(f"commands.heading_gain must be >= 0, got {self.heading_gain}")
 
 
 @dataclass

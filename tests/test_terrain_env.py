@@ -330,3 +330,30 @@ def test_play_applies_env_overrides(capsys):
         play.main(["--policy", str(REPO_ROOT / "export/anymal_c/teacher_flat.pt"), "--video", "unused.mp4",
                    "env.actions.ftg.no_such_key=0.2"])
     assert "unknown config key 'env.actions.ftg.no_such_key'" in capsys.readouterr().err
+
+
+def test_stairs_commands_hold_the_tile_heading():
+    """On stairs ωz steers back to the stair direction (legged_gym's heading command), so a robot that drifts
+    does not end up walking along the steps; elsewhere ωz is the sampled one."""
+    from legged_lbc.commands import CommandSampler
+    from legged_lbc.env_config import CommandConfig
+
+    cs = CommandSampler(CommandConfig(), 4, 0.02, np.random.default_rng(0))
+    cs.forward_only = np.array([True, True, True, False])
+    cs.commands[:] = [[0.6, 0.0, 0.0], [0.6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.6, 0.0, 0.3]]
+    cs.heading[:] = [0.4, np.pi - 0.1, 0.4, 0.4]
+    cs.hold_heading(np.array([0.0, -np.pi + 0.1, 0.0, 0.0]))
+    np.testing.assert_allclose(cs.commands[:, 2], [0.2, -0.1, 0.0, 0.3])   # wrapped; standing still; not stairs
+    cs.heading[0] = 3.0
+    cs.hold_heading(np.zeros(4))
+    assert cs.commands[0, 2] == 1.0                                      # clipped to ang_vel_z
+
+    env = _env("curriculum:stairs:step_height=0.02,hills:amplitude=0.2", 2)
+    env.commands.fixed = np.array([0.6, 0.0, 0.0])
+    env.reset_envs(np.arange(2))
+    assert env.commands.heading[0] == pytest.approx(env.terrain_stage.tiles[0].spawn_yaw)
+    env.commands.heading[:] += 0.5                   # as if the robot had turned 0.5 rad away from the stairs
+    env.step(_zero(env))
+    assert env.commands.commands[0, 2] == pytest.approx(0.25, abs=0.02)
+    assert env.commands.commands[1, 2] == 0.0          # hills: the fixed command's ωz
+    env.close()
