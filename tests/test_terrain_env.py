@@ -254,7 +254,7 @@ def test_evaluation_on_stairs_reports_success_rate():
     env = LeggedEnv(cfg)
     res = evaluate(env, lambda obs: _zero(env), 1.0, push=80.0)
     assert [t.params["direction"] for t in env.terrain_stage.tiles] == ["up", "down", "up", "down"]
-    assert np.allclose(env.commands.commands, [0.6, 0.0, 0.0])
+    assert np.allclose(env.commands.commands[:, :2], [0.6, 0.0])     # ωz holds the stairs' heading
     d = res.as_dict()
     assert 0.0 <= d["success_rate"] <= 1.0 and d["terrain"].startswith("stairs") and "mean_progress_m" in d
     assert d["push_n"] == 80.0
