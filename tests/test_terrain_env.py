@@ -348,7 +348,7 @@ def test_stairs_commands_hold_the_tile_heading():
     cs.hold_heading(np.zeros(4))
     assert cs.commands[0, 2] == 1.0                                      # clipped to ang_vel_z
 
-    env = _env("curriculum:stairs:step_height=0.02,hills:amplitude=0.2", 2)
+    env = _env("curriculum:stairs:step_height=0.02,hills:amplitude=0.2", 2, curriculum={"velocity_window_s": 0.02})
     env.commands.fixed = np.array([0.6, 0.0, 0.0])
     env.reset_envs(np.arange(2))
     assert env.commands.heading[0] == pytest.approx(env.terrain_stage.tiles[0].spawn_yaw)
@@ -356,4 +356,7 @@ def test_stairs_commands_hold_the_tile_heading():
     env.step(_zero(env))
     assert env.commands.commands[0, 2] == pytest.approx(0.25, abs=0.02)
     assert env.commands.commands[1, 2] == 0.0          # hills: the fixed command's ωz
+    for _ in range(3):
+        env.step(_zero(env))
+    assert (env.terrain_stage._tr_count > 0).all()      # the steering ωz is no command change for the curriculum
     env.close()
