@@ -110,6 +110,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         progress = np.zeros(n)
         finished = np.zeros(n, dtype=bool)
     fell = np.zeros(n, dtype=bool)
+    steered = env.commands.forward_only if env.commands.forward_only is not None else np.zeros(n, dtype=bool)
     since_change = np.zeros(n)
     lin_err_sum = yaw_err_sum = 0.0
     count = 0
@@ -137,7 +138,8 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         lin_err_sum += float(lin_err[valid].sum())
         yaw_err_sum += float(yaw_err[valid].sum())
         count += int(valid.sum())
-        changed = np.any(env.commands.commands != cmd, axis=1)
+        changed = np.any(env.commands.commands[:, :2] != cmd[:, :2], axis=1)
+        changed |= (env.commands.commands[:, 2] != cmd[:, 2]) & ~steered   # a steering ωz is no new command
         since_change[changed] = 0.0
         if on_step is not None:
             on_step(env)

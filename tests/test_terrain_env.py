@@ -250,11 +250,12 @@ def test_pushes_appear_in_external_force():
 
 def test_evaluation_on_stairs_reports_success_rate():
     spec = "stairs:step_height=0.1,step_width=0.3"
-    cfg = eval_env_config(EnvConfig(num_threads=1), 4, 1.0, 0, terrain=spec)
+    cfg = eval_env_config(EnvConfig(num_threads=1), 4, 1.5, 0, terrain=spec)
     env = LeggedEnv(cfg)
-    res = evaluate(env, lambda obs: _zero(env), 1.0, push=80.0)
+    res = evaluate(env, lambda obs: _zero(env), 1.5, push=80.0)
     assert [t.params["direction"] for t in env.terrain_stage.tiles] == ["up", "down", "up", "down"]
     assert np.allclose(env.commands.commands[:, :2], [0.6, 0.0])     # ωz holds the stairs' heading
+    assert res.mean_lin_vel_error > 0.1          # measured after the settle time: the steering is no new command
     d = res.as_dict()
     assert 0.0 <= d["success_rate"] <= 1.0 and d["terrain"].startswith("stairs") and "mean_progress_m" in d
     assert d["push_n"] == 80.0
