@@ -1,5 +1,5 @@
 """Regression tests of the shipped teachers: the flat one walks forward and turns without falling; the rough one
-crosses blocks and climbs low stairs."""
+crosses 10 cm blocks and climbs and descends 10-12 cm stairs."""
 
 from __future__ import annotations
 
@@ -23,9 +23,11 @@ ROUGH_TEACHER = REPO_ROOT / "export" / "anymal_c" / "teacher_rough.pt"
 
 
 @pytest.mark.parametrize("terrain, min_success", [
-    ("steps:width=0.3,height=0.10", 0.68),                      # measured 13/16 (32 episodes, seed 123: 0.91)
-    ("stairs:step_height=0.08,step_width=0.3,direction=up", 0.6),  # measured 12/16; 0.10 m: 1/16 (issue #4 open)
-], ids=["steps_10cm", "stairs_up_8cm"])
+    ("steps:width=0.3,height=0.10", 0.8),                           # measured 16/16 (32 episodes, seed 123: 0.94)
+    ("stairs:step_height=0.10,step_width=0.3,direction=up", 0.8),   # measured 15/16 (seed 123: 0.88)
+    ("stairs:step_height=0.12,step_width=0.3,direction=up", 0.75),  # measured 14/16 (seed 123: 0.88)
+    ("stairs:step_height=0.12,step_width=0.3,direction=down", 0.8),  # measured 16/16 (seed 123: 0.97)
+], ids=["steps_10cm", "stairs_up_10cm", "stairs_up_12cm", "stairs_down_12cm"])
 def test_shipped_rough_teacher_crosses(terrain, min_success):
     """The rough teacher (trained through the SEA-fitted actuator net) at 0.6 m/s forward, 16 episodes × 10 s."""
     cfg = checkpoint_train_config(ROUGH_TEACHER)
