@@ -63,6 +63,15 @@ def check_compatible(data: dict, path: str | Path, kind: str, obs_dims: dict[str
                                   f"trained with")
 
 
+def remove_partial_writes(run_dir: str | Path) -> list[Path]:
+    """Delete the temporaries of `save_atomic` that a killed process (SIGKILL, power loss) left in `run_dir`;
+    the checkpoints themselves are never partial. Returns what was removed."""
+    stale = sorted(Path(run_dir).glob("*.pt*.tmp"))
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
 def latest_checkpoint(run_dir: str | Path) -> Path:
     """The model_<iteration>.pt with the highest iteration in a run folder."""
     run_dir = Path(run_dir)

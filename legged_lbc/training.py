@@ -247,7 +247,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     """Train a teacher into `run_dir` (checkpoints every `save_interval` iterations, and on Ctrl-C; with a
     terrain curriculum also `curriculum_<type>.png`, the particle history per type).
     `runner_holder["runner"]` is set to the runner before training starts (for callbacks)."""
-    from legged_lbc.checkpoint import latest_checkpoint
+    from legged_lbc.checkpoint import latest_checkpoint, remove_partial_writes
 
     seed_everything(cfg.seed)
     env = make_env(cfg)
@@ -255,6 +255,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     if runner_holder is not None:
         runner_holder["runner"] = runner
     if resume:
+        for stale in remove_partial_writes(run_dir):
+            print(f"removed {stale.name}: a checkpoint write interrupted by a kill")
         ckpt = latest_checkpoint(run_dir)
         runner.load(str(ckpt))
         print(f"resumed from {ckpt} at iteration {runner.current_learning_iteration}")

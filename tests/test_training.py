@@ -49,11 +49,14 @@ def test_sigkill_loses_at_most_one_interval_and_resume_continues(tmp_path):
         proc.wait()
     last = latest_checkpoint(run)
     killed_at = load_checkpoint(last)["iter"]
-    assert not list(run.glob("*.tmp")), "a partial checkpoint was left behind"
+    for ckpt in run.glob("model_*.pt"):   # a kill mid-write leaves at most a temporary, never half a checkpoint
+        load_checkpoint(ckpt)
+    (run / "model_9.pt.x1y2.tmp").write_bytes(b"half a checkpoint")   # as a kill during torch.save leaves it
     resume = subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "train_teacher.py"), "--resume", str(run),
                              f"max_iterations={killed_at + 3}"], capture_output=True, text=True, timeout=300)
     assert resume.returncode == 0, resume.stderr[-2000:]
     assert f"resumed from {last}" in resume.stdout
+    assert not list(run.glob("*.tmp")), "the resume did not clear the interrupted write"
     assert load_checkpoint(latest_checkpoint(run))["iter"] == killed_at + 2  # 0-based: last of killed_at+3 its
 
 
