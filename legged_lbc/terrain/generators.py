@@ -92,6 +92,11 @@ PERLIN_GRADIENTS = np.array([(1, 1), (-1, 1), (1, -1), (-1, -1), (1, 0), (-1, 0)
 """Ken Perlin's 16 improved-noise gradients in the z = 0 plane (raisim's `PerlinNoise::Grad` sampled at z = 0)."""
 
 
+def _fade(t: np.ndarray) -> np.ndarray:
+    """Perlin's quintic fade 6t⁵ − 15t⁴ + 10t³."""
+    return t * t * t * (t * (t * 6 - 15) + 10)
+
+
 def perlin_noise(rng: np.random.Generator, xs: np.ndarray, ys: np.ndarray, frequency: float) -> np.ndarray:
     """2-D Perlin gradient noise on the (ys, xs) grid, lattice spacing 1 / `frequency` m, values in about
     [-1, 1] (0 at lattice points); a random lattice offset and one random gradient per lattice point."""
@@ -100,10 +105,13 @@ def perlin_noise(rng: np.random.Generator, xs: np.ndarray, ys: np.ndarray, frequ
     iu, iv = np.floor(u).astype(int), np.floor(v).astype(int)
     fu, fv = u - iu, v - iv
     grad = PERLIN_GRADIENTS[rng.integers(0, len(PERLIN_GRADIENTS), size=(iv.max() + 2, iu.max() + 2))]
-    fade = lambda t: t * t * t * (t * (t * 6 - 15) + 10)  # noqa: E731
-    su, sv = fade(fu)[None, :], fade(fv)[:, None]
-    corner = lambda du, dv: (grad[(iv + dv)[:, None], (iu + du)[None, :], 0] * (fu - du)[None, :]  # noqa: E731
-                             + grad[(iv + dv)[:, None], (iu + du)[None, :], 1] * (fv - dv)[:, None])
+
+    def corner(du: int, dv: int) -> np.ndarray:
+        """Dot product of the lattice corner (iu + du, iv + dv)'s gradient with the offset to each vertex."""
+        g = grad[(iv + dv)[:, None], (iu + du)[None, :]]
+        return g[..., 0] * (fu - du)[None, :] + g[..., 1] * (fv - dv)[:, None]
+
+    su, sv = _fade(fu)[None, :], _fade(fv)[:, None]
     bottom = corner(0, 0) + su * (corner(1, 0) - corner(0, 0))
     top = corner(0, 1) + su * (corner(1, 1) - corner(0, 1))
     return bottom + sv * (top - bottom)
