@@ -13,6 +13,9 @@ class CommandSampler:
     def __init__(self, cfg: CommandConfig, num_envs: int, dt: float, rng: np.random.Generator) -> None:
         self.cfg, self.dt, self.rng = cfg, dt, rng
         self.commands = np.zeros((num_envs, 3))
+        """(N, 3) what the policy is told: `drawn`, with ωz steering the forward-only envs to `heading`."""
+        self.drawn = np.zeros((num_envs, 3))
+        """(N, 3) the commands as drawn; they change only when a command is resampled."""
         self.time_left = np.zeros(num_envs)
         self.fixed: np.ndarray | None = None
         """If set (3,), every env gets this command (evaluation, play)."""
@@ -29,7 +32,7 @@ class CommandSampler:
         lo, hi = self.cfg.resample_time_s
         self.time_left[env_ids] = self.rng.uniform(lo, hi, n)
         if self.fixed is not None:
-            self.commands[env_ids] = self.fixed
+            self.commands[env_ids] = self.drawn[env_ids] = self.fixed
             return
         ranges = np.array([self.cfg.lin_vel_x, self.cfg.lin_vel_y, self.cfg.ang_vel_z])
         cmd = self.rng.uniform(ranges[:, 0], ranges[:, 1], (n, 3))
@@ -38,7 +41,7 @@ class CommandSampler:
             fwd = self.forward_only[env_ids]
             cmd[fwd, 0] = np.abs(cmd[fwd, 0])
             cmd[fwd, 2] = 0.0
-        self.commands[env_ids] = cmd
+        self.commands[env_ids] = self.drawn[env_ids] = cmd
 
     def step(self, yaw: np.ndarray | None = None) -> np.ndarray:
         """Advance timers by one policy step; resample expired ones; with the base `yaw` (N,), steer the

@@ -118,7 +118,7 @@ class LeggedEnv(VecEnv):
         self._track_errors()
         yaw = yaw_of(self.state.base_rot)
         if self.terrain_stage is not None:
-            self.terrain_stage.track(self.state.lin_vel_w, self.commands.commands, yaw)
+            self.terrain_stage.track(self.state.lin_vel_w, self.commands.drawn, yaw)
         self.commands.step(yaw)
 
         diverged = self.sim.diverged.copy()

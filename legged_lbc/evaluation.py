@@ -110,7 +110,6 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         progress = np.zeros(n)
         finished = np.zeros(n, dtype=bool)
     fell = np.zeros(n, dtype=bool)
-    steered = env.commands.forward_only if env.commands.forward_only is not None else np.zeros(n, dtype=bool)
     since_change = np.zeros(n)
     lin_err_sum = yaw_err_sum = 0.0
     count = 0
@@ -120,7 +119,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
             env.set_external_force(push * np.stack([-np.sin(yaw), np.cos(yaw), np.zeros(n)], axis=1))
         elif step == push_off:
             env.set_external_force(np.zeros((n, 3)))
-        cmd = env.commands.commands.copy()
+        cmd, drawn = env.commands.commands.copy(), env.commands.drawn.copy()
         with torch.inference_mode():
             obs, _, dones, extras = env.step(policy(obs))
         since_change += env.dt
@@ -138,8 +137,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         lin_err_sum += float(lin_err[valid].sum())
         yaw_err_sum += float(yaw_err[valid].sum())
         count += int(valid.sum())
-        changed = np.any(env.commands.commands[:, :2] != cmd[:, :2], axis=1)
-        changed |= (env.commands.commands[:, 2] != cmd[:, 2]) & ~steered   # a steering ωz is no new command
+        changed = np.any(env.commands.drawn != drawn, axis=1)   # a new command, not the stairs' steering
         since_change[changed] = 0.0
         if on_step is not None:
             on_step(env)

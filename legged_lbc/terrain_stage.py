@@ -171,12 +171,12 @@ class TerrainStage:
         within-stride velocity swings are ~±0.2 m/s, as large as the threshold), projected on the commanded
         direction, above min(threshold, half the commanded speed). Counted on steps with a commanded speed of
         at least MIN_COMMAND, once the window has seen only the current command (the first window of an episode
-        and after each change of (vx, vy) are skipped: a perfect walker would otherwise lose ~1 s per change, and
+        and after each command change are skipped: a perfect walker would otherwise lose ~1 s per change, and
         with new commands every 4-8 s land inside the desirable band on trivial terrain)."""
         c, s = np.cos(yaw), np.sin(yaw)
         v_heading = np.stack([c * lin_vel_w[:, 0] + s * lin_vel_w[:, 1], -s * lin_vel_w[:, 0] + c * lin_vel_w[:, 1]], 1)
         self._v_avg += self.velocity_alpha * (v_heading - self._v_avg)
-        changed = np.any(commands[:, :2] != self._last_cmd[:, :2], axis=1)   # not ωz: the stairs' heading hold
+        changed = np.any(commands != self._last_cmd, axis=1)
         self._last_cmd[:] = commands
         self._age = np.where(changed, 0, self._age + 1)
         speed = np.linalg.norm(commands[:, :2], axis=1)

@@ -35,7 +35,7 @@ COLUMNS = (("success_rate", "success", "{:.0%}"), ("fall_rate", "falls", "{:.0%}
 PROGRESS_COLUMN = (("mean_progress_m", "progress [m]", "{:.2f}"),)
 
 
-def evaluate_checkpoint(path: str, actuator_overrides: list[str], episodes: int, seconds: float, seed: int,
+def evaluate_teacher(path: str, actuator_overrides: list[str], episodes: int, seconds: float, seed: int,
                         overrides: list[str], terrain: str = "flat") -> dict:
     """Walking metrics of a teacher checkpoint with its training config plus the given overrides."""
     from legged_lbc.evaluation import evaluate_checkpoint
@@ -98,8 +98,8 @@ def run_gap(proxy_spec: str, pd_policy: str, net_policy: str, episodes: int = 32
                     "results": {}}
     for teacher, path in (("pd-trained", pd_policy), ("net-trained", net_policy)):
         report["results"][teacher] = {
-            "own": evaluate_checkpoint(path, [], episodes, seconds, seed, overrides or [], terrain),
-            "proxy": evaluate_checkpoint(path, proxy_overrides, episodes, seconds, seed, overrides or [], terrain),
+            "own": evaluate_teacher(path, [], episodes, seconds, seed, overrides or [], terrain),
+            "proxy": evaluate_teacher(path, proxy_overrides, episodes, seconds, seed, overrides or [], terrain),
         }
         report["results"][teacher]["own"]["checkpoint"] = str(path)
     return report
