@@ -20,8 +20,9 @@ env:
   # DESIGN section 6), evaluated inside the physics step: the teacher the student imitates and the robot runs.
   # Start it from the flat (PD) teacher with --init-from. `env.actuator.type=pd` gives ideal PD joints.
   actuator: {type: net, path: export/anymal_c/actuators/sea_fit.pt}
-  # env i gets type i % 5 (40 % hills, 40 % stairs, 20 % steps); parameters from that type's particle filter
-  terrain: curriculum:hills,stairs,steps,hills,stairs
+  # env i gets type i % 7 (3/7 hills, 2/7 stairs, 1/7 steps, 1/7 flat); parameters from that type's particle
+  # filter. Flat keeps the omnidirectional gait the flat teacher had (rough-only training rolled over on flat).
+  terrain: curriculum:hills,stairs,steps,hills,stairs,flat,hills
   terrain_edge_margin: 0.5
   curriculum: {}                           # overrides of terrains/curriculum.yaml, e.g. {n_evaluate: 10}
   commands:
@@ -29,6 +30,10 @@ env:
     lin_vel_y: [-0.5, 0.5]
     ang_vel_z: [-1.0, 1.0]
     zero_prob: 0.1
+    # half of the non-stairs commands steer ωz to a random heading (legged_gym): drift from a heading costs
+    # tracking reward, which slow yaw drift under a drawn ωz barely does (the session-5 teacher turned ~60° in
+    # 10 s on hills with ωz = 0 commanded)
+    heading_prob: 0.5
   actions:
     type: ftg
     ftg:

@@ -21,8 +21,11 @@ class CommandSampler:
         """If set (3,), every env gets this command (evaluation, play)."""
         self.forward_only: np.ndarray | None = None
         """If set (N,) bool, those envs' commands walk forward (vx >= 0) and their ωz holds `heading`."""
+        self.steers = np.zeros(num_envs, dtype=bool)
+        """(N,) envs whose ωz steers to `heading`: the forward-only ones, a `heading_prob` share of the others
+        (legged_gym's heading commands) and, set by the evaluation, envs told to walk straight."""
         self.heading = np.zeros(num_envs)
-        """(N,) world yaw the forward-only envs keep (the tile's forward direction, set at reset)."""
+        """(N,) world yaw the steering envs keep (forward-only: the tile's forward direction, set at reset)."""
 
     def resample(self, env_ids: np.ndarray) -> None:
         """Draw new commands and timers for `env_ids`."""
@@ -31,31 +34,34 @@ class CommandSampler:
             return
         lo, hi = self.cfg.resample_time_s
         self.time_left[env_ids] = self.rng.uniform(lo, hi, n)
+        forward = np.zeros(n, dtype=bool) if self.forward_only is None else self.forward_only[env_ids]
         if self.fixed is not None:
             self.commands[env_ids] = self.drawn[env_ids] = self.fixed
+            self.steers[env_ids] |= forward
             return
         ranges = np.array([self.cfg.lin_vel_x, self.cfg.lin_vel_y, self.cfg.ang_vel_z])
         cmd = self.rng.uniform(ranges[:, 0], ranges[:, 1], (n, 3))
         cmd[self.rng.random(n) < self.cfg.zero_prob] = 0.0
-        if self.forward_only is not None:
-            fwd = self.forward_only[env_ids]
-            cmd[fwd, 0] = np.abs(cmd[fwd, 0])
-            cmd[fwd, 2] = 0.0
+        cmd[forward, 0] = np.abs(cmd[forward, 0])
+        cmd[forward, 2] = 0.0
+        to_heading = ~forward & (self.rng.random(n) < self.cfg.heading_prob)
+        self.heading[env_ids[to_heading]] = self.rng.uniform(-np.pi, np.pi, int(to_heading.sum()))
+        self.steers[env_ids] = forward | to_heading
         self.commands[env_ids] = self.drawn[env_ids] = cmd
 
     def step(self, yaw: np.ndarray | None = None) -> np.ndarray:
         """Advance timers by one policy step; resample expired ones; with the base `yaw` (N,), steer the
-        forward-only envs back to their heading. Returns the (N,) mask of resampled envs."""
+        steering envs to their heading. Returns the (N,) mask of resampled envs."""
         self.time_left -= self.dt
         changed = self.time_left <= 0
         self.resample(np.flatnonzero(changed))
-        if yaw is not None and self.forward_only is not None:
+        if yaw is not None:
             self.hold_heading(yaw)
         return changed
 
     def hold_heading(self, yaw: np.ndarray) -> None:
-        """ωz of the moving forward-only envs = heading_gain × (heading − yaw), wrapped and clipped."""
-        steer = self.forward_only & self.commands[:, :2].any(axis=1)
+        """ωz of the steering envs with a nonzero command = heading_gain × (heading − yaw), wrapped and clipped."""
+        steer = self.steers & self.drawn.any(axis=1)
         error = np.angle(np.exp(1j * (self.heading[steer] - yaw[steer])))
         lo, hi = self.cfg.ang_vel_z
         self.commands[steer, 2] = np.clip(self.cfg.heading_gain * error, lo, hi)

@@ -26,6 +26,9 @@ class CommandConfig:
     heading_gain: float = 0.5
     """On directional terrain (stairs) ωz holds the tile's heading: ωz = gain × heading error (rad/s per rad),
     clipped to `ang_vel_z` (legged_gym's heading command); 0 leaves ωz at 0 there."""
+    heading_prob: float = 0.0
+    """Share of the other commands whose ωz steers (by `heading_gain`) to a heading drawn uniform in [-π, π]
+    instead of being drawn itself (legged_gym's heading commands): drift from the heading costs tracking reward."""
 
     def validate(self) -> None:
         for key in ("lin_vel_x", "lin_vel_y", "ang_vel_z", "resample_time_s"):
@@ -36,6 +39,8 @@ class CommandConfig:
             raise ConfigError(f"commands.zero_prob must be in [0, 1], got {self.zero_prob}")
         if self.heading_gain < 0.0:
             raise ConfigError(f"commands.heading_gain must be >= 0, got {self.heading_gain}")
+        if not 0.0 <= self.heading_prob <= 1.0:
+            raise ConfigError(f"commands.heading_prob must be in [0, 1], got {self.heading_prob}")
 
 
 @dataclass

@@ -96,6 +96,10 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     if command is not None:
         env.commands.fixed = np.asarray(command, dtype=np.float64)
     env.reset_envs(np.arange(n))
+    if terrain and command[2] == 0.0:   # walk straight: ωz holds the start heading (legged_gym's heading command)
+        env.commands.steers[:] = True
+        env.commands.heading[:] = yaw_of(env.state.base_rot)
+        env.commands.hold_heading(env.commands.heading)
     obs = env._observe()
     steps = int(round(seconds / env.dt))
     push_on = int(round(max(0.0, seconds - PUSH_DURATION_S) / 2 / env.dt)) if push else -1

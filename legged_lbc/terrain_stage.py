@@ -221,15 +221,17 @@ class TerrainStage:
     def load_state_dict(self, state: dict[str, Any], restart_at: int | None = None, by_type: bool = False) -> None:
         """Restore `state_dict()`; the terrain types must be the same as when it was saved. `restart_at`: the
         iteration this run continues from when its count starts anew (`ParticleFilterCurriculum.restart_at`).
-        `by_type` (fine-tuning with another mix of the same types, e.g. `curriculum:hills,stairs,steps,hills`
-        after `rough`): a filter without a saved one of its name starts from the first saved filter of its type."""
+        `by_type` (fine-tuning with another mix, e.g. `curriculum:hills,stairs,steps,hills,flat` after `rough`):
+        a filter without a saved one of its name starts from the first saved filter of its type, or fresh if
+        its type was not in the saved mix; at least one type must be shared."""
         if by_type:
             state = self._by_type(state)
-        if set(state) != set(self.names if self.filters else []):
+        if not state if by_type else set(state) != set(self.names if self.filters else []):
             raise ConfigError(f"curriculum state has terrain types {sorted(state)}, this env {sorted(self.names)}; "
                               f"resume with the terrain setting the run was started with")
         for name, f in zip(self.names, self.filters):
-            f.load_state_dict(state[name])
+            if name in state:
+                f.load_state_dict(state[name])
             if restart_at is not None:
                 f.restart_at(restart_at)
 

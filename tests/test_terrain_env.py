@@ -185,14 +185,18 @@ def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     assert all(f.counts["updates"] == 2 for f in env3.terrain_stage.filters)
     env3.close()
 
-    # Another mix of the same types (more stairs envs): every filter starts from its type's saved one.
-    for terrain, kept in (("curriculum:hills,stairs,steps,stairs", True), ("curriculum:hills,slippery_hills", False)):
+    # Another mix (more stairs envs; a new type): every filter starts from its type's saved one, a new type fresh.
+    for terrain, kept in (("curriculum:hills,stairs,steps,stairs", True), ("curriculum:slippery_hills", False),
+                          ("curriculum:hills,slippery_hills", True)):
         cfg.env.terrain, cfg.env.num_envs = terrain, 4
         env4 = LeggedEnv(cfg.env)
         runner4 = TeacherRunner(env4, cfg, log_dir=None)
         assert runner4.continue_curriculum(str(tmp_path / "exported.pt")) == kept
-        if kept:
-            mixed = env4.curriculum_state()
+        mixed = env4.curriculum_state()
+        if terrain.endswith("slippery_hills") and kept:
+            assert mixed["hills"]["particles"] == state["hills"]["particles"]
+            assert mixed["slippery_hills"]["generation"] == 0 and mixed["slippery_hills"]["last_update"] == 0
+        elif kept:
             assert sorted(mixed) == ["hills", "stairs1", "stairs3", "steps"]
             for name, saved in (("hills", "hills"), ("stairs1", "stairs"), ("stairs3", "stairs"), ("steps", "steps")):
                 assert mixed[name]["particles"] == state[saved]["particles"]
@@ -340,8 +344,8 @@ def test_stairs_commands_hold_the_tile_heading():
     from legged_lbc.env_config import CommandConfig
 
     cs = CommandSampler(CommandConfig(), 4, 0.02, np.random.default_rng(0))
-    cs.forward_only = np.array([True, True, True, False])
-    cs.commands[:] = [[0.6, 0.0, 0.0], [0.6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.6, 0.0, 0.3]]
+    cs.steers = np.array([True, True, True, False])
+    cs.commands[:] = cs.drawn[:] = [[0.6, 0.0, 0.0], [0.6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.6, 0.0, 0.3]]
     cs.heading[:] = [0.4, np.pi - 0.1, 0.4, 0.4]
     cs.hold_heading(np.array([0.0, -np.pi + 0.1, 0.0, 0.0]))
     np.testing.assert_allclose(cs.commands[:, 2], [0.2, -0.1, 0.0, 0.3])   # wrapped; standing still; not stairs
@@ -360,4 +364,37 @@ def test_stairs_commands_hold_the_tile_heading():
     for _ in range(3):
         env.step(_zero(env))
     assert (env.terrain_stage._tr_count > 0).all()      # the steering ωz is no command change for the curriculum
+    env.close()
+
+
+def test_heading_commands_steer_a_share_of_the_omnidirectional_envs():
+    """`heading_prob`: that share of the non-stairs commands steers ωz to a random heading (legged_gym's heading
+    commands), the rest keep the drawn ωz; forward-only envs always steer to the tile heading."""
+    from legged_lbc.commands import CommandSampler
+    from legged_lbc.env_config import CommandConfig
+
+    n = 4000
+    cs = CommandSampler(CommandConfig(heading_prob=0.3, zero_prob=0.0), n, 0.02, np.random.default_rng(0))
+    cs.forward_only = np.arange(n) % 4 == 0
+    cs.resample(np.arange(n))
+    free = ~cs.forward_only
+    assert cs.steers[cs.forward_only].all()
+    assert abs(cs.steers[free].mean() - 0.3) < 0.03
+    assert np.all(np.abs(cs.heading[free & cs.steers]) <= np.pi) and cs.heading[free & cs.steers].std() > 1.5
+    drawn_wz = cs.commands[:, 2].copy()
+    cs.hold_heading(np.zeros(n))
+    np.testing.assert_allclose(cs.commands[~cs.steers, 2], drawn_wz[~cs.steers])
+    steered = cs.steers & free
+    np.testing.assert_allclose(cs.commands[steered, 2], np.clip(0.5 * cs.heading[steered], -1.0, 1.0))
+    assert np.all(cs.drawn[:, 2] == drawn_wz)           # the drawn command does not change with steering
+
+
+def test_terrain_evaluation_holds_the_start_heading():
+    """The terrain evaluation's straight-ahead command steers ωz back to the start heading on every terrain."""
+    from legged_lbc.evaluation import evaluate
+
+    env = _env("hills:amplitude=0.2", 2)
+    seen = []
+    evaluate(env, lambda o: torch.zeros(2, env.num_actions), 0.1, on_step=lambda e: seen.append(e.commands.steers.copy()))
+    assert all(s.all() for s in seen)
     env.close()
