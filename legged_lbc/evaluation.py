@@ -4,6 +4,7 @@
 On heightfield terrain the default command is 0.6 m/s forward (across stairs), and an episode succeeds when
 the robot does not fall and progresses along the commanded direction by at least half the commanded speed
 × the evaluation time (reaching the tile's edge ends its episode early, as a success if far enough).
+A straight command (ωz = 0) there steers ωz back to the start heading, as legged_gym's heading command.
 An optional lateral push (N) is held on the base for 5 s in the middle of the episodes."""
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class EvalResult:
     terrain: str | None = None
     mean_progress_m: float | None = None
     push_n: float | None = None
+    holds_heading: bool | None = None
 
     def walks(self) -> bool:
         """The walking criterion of the flat-ground teacher issue."""
@@ -73,22 +75,24 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
 
 
 def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, seed: int, terrain: str | None = None,
-                        command: tuple[float, float, float] | None = None, push: float = 0.0) -> EvalResult:
+                        command: tuple[float, float, float] | None = None, push: float = 0.0,
+                        hold_heading: bool = True) -> EvalResult:
     """`evaluate` the policy saved at `path` in a fresh evaluation env built from `base` (its training env config,
     with any overrides) by `eval_env_config`; the env is closed afterwards."""
     from legged_lbc.policy import load_policy
 
     env = LeggedEnv(eval_env_config(base, episodes, seconds, seed, terrain))
     try:
-        return evaluate(env, load_policy(path, env), seconds, command, push=push)
+        return evaluate(env, load_policy(path, env), seconds, command, push=push, hold_heading=hold_heading)
     finally:
         env.close()
 
 
 def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float, float] | None = None,
-             on_step=None, push: float = 0.0) -> EvalResult:
+             on_step=None, push: float = 0.0, hold_heading: bool = True) -> EvalResult:
     """Run every env of `env` for `seconds` from a fresh reset; an env that falls counts as failed and
-    its later samples are ignored. `push` (N): lateral force on the base for 5 s mid-episode."""
+    its later samples are ignored. `push` (N): lateral force on the base for 5 s mid-episode. `hold_heading`:
+    on terrain, a command with ωz = 0 steers ωz back to the start heading (stairs always do, as in training)."""
     n = env.num_envs
     terrain = env.terrain_stage is not None
     if command is None and terrain:
@@ -96,10 +100,14 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     if command is not None:
         env.commands.fixed = np.asarray(command, dtype=np.float64)
     env.reset_envs(np.arange(n))
-    if terrain and command[2] == 0.0:   # walk straight: ωz holds the start heading (legged_gym's heading command)
+    holds = terrain and hold_heading and command[2] == 0.0
+    if holds:   # walk straight: ωz holds the start heading (legged_gym's heading command)
         env.commands.steers[:] = True
         env.commands.heading[:] = yaw_of(env.state.base_rot)
         env.commands.hold_heading(env.commands.heading)
+    elif terrain:
+        fwd = env.commands.forward_only
+        env.commands.steers[:] = False if fwd is None else fwd
     obs = env._observe()
     steps = int(round(seconds / env.dt))
     push_on = int(round(max(0.0, seconds - PUSH_DURATION_S) / 2 / env.dt)) if push else -1
@@ -152,7 +160,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     extra: dict = {"push_n": float(push) if push else None}
     if terrain:
         success &= progress >= PROGRESS_SHARE * speed * seconds
-        extra.update(terrain=env.cfg.terrain, mean_progress_m=float(progress.mean()))
+        extra.update(terrain=env.cfg.terrain, mean_progress_m=float(progress.mean()), holds_heading=bool(holds))
     return EvalResult(success_rate=float(np.mean(success)), fall_rate=float(np.mean(fell)),
                       mean_lin_vel_error=lin_err_sum / max(count, 1), mean_yaw_rate_error=yaw_err_sum / max(count, 1),
                       episodes=n, seconds=seconds, **extra)

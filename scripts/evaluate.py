@@ -9,8 +9,10 @@ both averaged over time and episodes, skipping the first second after each comma
 --terrain TYPE[:key=value,...] fixes the terrain (types in terrains/*.yaml; unset parameters take their
 defaults; stairs without a direction: half the episodes up, half down). On such terrain the default command
 is 0.6 m/s forward, across the features, and success also needs progress along the commanded direction of
-at least half the commanded speed x the time (mean_progress_m is reported). --push N holds a lateral N-newton
-force on the base for 5 s in the middle of the episodes.
+at least half the commanded speed x the time (mean_progress_m is reported). With ωz = 0 commanded, ωz steers
+back to the start heading, ωz = heading_gain x heading error (legged_gym's heading command; --no-heading-hold
+keeps ωz = 0 except on stairs, which steer to the stair direction as in training). --push N holds a lateral
+N-newton force on the base for 5 s in the middle of the episodes.
 
 Examples:
   python scripts/evaluate.py --policy export/anymal_c/teacher_flat.pt --terrain flat --episodes 64 --seconds 10
@@ -43,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--command", help="fixed command vx,vy,wz")
+    parser.add_argument("--no-heading-hold", action="store_true",
+                        help="on terrain, do not steer a straight command back to the start heading")
     parser.add_argument("--json", help="also write the metrics here")
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value")
     args = parser.parse_args(argv)
@@ -59,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))
     policy = load_policy(args.policy, env)
-    result = evaluate(env, policy, args.seconds, command, push=args.push).as_dict()
+    result = evaluate(env, policy, args.seconds, command, push=args.push,
+                      hold_heading=not args.no_heading_hold).as_dict()
     env.close()
     print(json.dumps(result, indent=2))
     if args.json:

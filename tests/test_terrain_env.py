@@ -394,7 +394,9 @@ def test_terrain_evaluation_holds_the_start_heading():
     from legged_lbc.evaluation import evaluate
 
     env = _env("hills:amplitude=0.2", 2)
-    seen = []
-    evaluate(env, lambda o: torch.zeros(2, env.num_actions), 0.1, on_step=lambda e: seen.append(e.commands.steers.copy()))
-    assert all(s.all() for s in seen)
+    for hold in (True, False):
+        seen = []
+        result = evaluate(env, lambda o: torch.zeros(2, env.num_actions), 0.1, hold_heading=hold,
+                          on_step=lambda e: seen.append(e.commands.steers.copy()))
+        assert result.holds_heading == hold and all(s.all() == hold for s in seen)
     env.close()
