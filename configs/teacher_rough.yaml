@@ -20,9 +20,11 @@ env:
   # DESIGN section 6), evaluated inside the physics step: the teacher the student imitates and the robot runs.
   # Start it from the flat (PD) teacher with --init-from. `env.actuator.type=pd` gives ideal PD joints.
   actuator: {type: net, path: export/anymal_c/actuators/sea_fit.pt}
-  # env i gets type i % 7 (3/7 hills, 2/7 stairs, 1/7 steps, 1/7 flat); parameters from that type's particle
-  # filter. Flat keeps the omnidirectional gait the flat teacher had (rough-only training rolled over on flat).
-  terrain: curriculum:hills,stairs,steps,hills,stairs,flat,hills
+  # env i gets type i % 8 (3/8 hills, 2/8 stairs up, 1/8 stairs down, 1/8 steps, 1/8 flat); parameters from that
+  # type's particle filter. Flat keeps the omnidirectional gait (rough-only training rolled over on flat). Stairs
+  # up and down have filters of their own: one filter over both directions averages an easy descent with a failed
+  # climb into the desirable band, and climbing 0.12 m fell from 0.94 to 0 while its step height stayed ~0.14.
+  terrain: curriculum:hills,stairs:direction=up,steps,hills,stairs:direction=down,flat,hills,stairs:direction=up
   terrain_edge_margin: 0.5
   curriculum: {}                           # overrides of terrains/curriculum.yaml, e.g. {n_evaluate: 10}
   commands:
