@@ -13,7 +13,7 @@ class CommandSampler:
     def __init__(self, cfg: CommandConfig, num_envs: int, dt: float, rng: np.random.Generator) -> None:
         self.cfg, self.dt, self.rng = cfg, dt, rng
         self.commands = np.zeros((num_envs, 3))
-        """(N, 3) what the policy is told: `drawn`, with ωz steering the forward-only envs to `heading`."""
+        """(N, 3) what the policy is told: `drawn`, with ωz of the `steers` envs steering to `heading`."""
         self.drawn = np.zeros((num_envs, 3))
         """(N, 3) the commands as drawn; they change only when a command is resampled."""
         self.time_left = np.zeros(num_envs)
@@ -29,6 +29,7 @@ class CommandSampler:
 
     def resample(self, env_ids: np.ndarray) -> None:
         """Draw new commands and timers for `env_ids`."""
+        env_ids = np.asarray(env_ids, dtype=np.int64)
         n = len(env_ids)
         if n == 0:
             return
