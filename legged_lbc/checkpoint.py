@@ -79,3 +79,31 @@ def latest_checkpoint(run_dir: str | Path) -> Path:
     if not found:
         raise CheckpointError(f"no checkpoint model_<iteration>.pt in '{run_dir}' to resume from")
     return max(found)[1]
+
+
+def average_checkpoints(paths: list[str | Path]) -> dict:
+    """A uniform average of the actor and critic weights of `paths` (a "model soup", Wortsman et al. 2022): the
+    checkpoints must hold the same model (same tensors and shapes), as checkpoints fine-tuned from one another
+    do. Integer tensors (normalizer counts) and the infos come from the last; no optimizer state is kept."""
+    if len(paths) < 2:
+        raise CheckpointError(f"averaging needs at least two checkpoints, got {len(paths)}")
+    datas = [load_checkpoint(p) for p in paths]
+    last = datas[-1]
+    out = {k: v for k, v in last.items() if k != "optimizer_state_dict"}
+    for key in ("actor_state_dict", "critic_state_dict"):
+        ref = last[key]
+        for p, d in zip(paths, datas):
+            got = d.get(key) or {}
+            if set(got) != set(ref) or any(got[k].shape != ref[k].shape for k in ref):
+                raise CheckpointError(f"checkpoint '{p}' holds another model than '{paths[-1]}' ({key} differs); "
+                                      f"average checkpoints of one model, e.g. one run and its fine-tunings")
+        out[key] = {k: torch.stack([d[key][k] for d in datas]).mean(0) if v.is_floating_point() else v
+                    for k, v in ref.items()}
+    lrs = [g.get("lr") for d in datas for g in ((d.get("optimizer_state_dict") or {}).get("param_groups") or [])[:1]]
+    lrs += [(d.get("infos") or {}).get("learning_rate") for d in datas]
+    infos = dict(last.get("infos") or {})
+    infos["averaged_from"] = [str(p) for p in paths]
+    if any(lr is not None for lr in lrs):
+        infos["learning_rate"] = float(min(lr for lr in lrs if lr is not None))
+    out["infos"] = infos
+    return out

@@ -137,3 +137,29 @@ def test_torch_uses_one_thread_while_the_env_steps_and_all_cores_for_the_update(
     assert [n for kind, n in seen if kind == "step"] == [1] * 16   # 2 iterations x 8 steps
     assert [n for kind, n in seen if kind == "update"] == [default_num_threads()] * 2
     assert torch.get_num_threads() == 1
+
+
+def test_averaged_checkpoint_is_the_weight_mean_and_refuses_other_models(tmp_path):
+    """scripts/average_checkpoints.py: float weights are the mean of the ingredients, counts and infos come from
+    the last, the optimizer is dropped; a checkpoint of another model is refused with a reason."""
+    sys.path.insert(0, str(REPO_ROOT / "scripts"))
+    import average_checkpoints as script
+
+    shipped = load_checkpoint(REPO_ROOT / "export/anymal_c/teacher_rough.pt")
+    other = {**shipped, "actor_state_dict": {k: v + 1.0 if v.is_floating_point() else v + 7
+                                             for k, v in shipped["actor_state_dict"].items()}}
+    torch.save(shipped, tmp_path / "a.pt")
+    torch.save(other, tmp_path / "b.pt")
+    assert script.main([str(tmp_path / "a.pt"), str(tmp_path / "b.pt"), "--out", str(tmp_path / "soup.pt")]) == 0
+    soup = load_checkpoint(tmp_path / "soup.pt")
+    for k, v in shipped["actor_state_dict"].items():
+        expected = v + 0.5 if v.is_floating_point() else v + 7
+        assert torch.allclose(soup["actor_state_dict"][k], expected), k
+    assert soup["infos"]["averaged_from"] == [str(tmp_path / "a.pt"), str(tmp_path / "b.pt")]
+    assert "optimizer_state_dict" not in soup
+    torch.save({**shipped, "actor_state_dict": {"mlp.0.weight": torch.zeros(3, 3)}}, tmp_path / "c.pt")
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path / "a.pt"), str(tmp_path / "c.pt"), "--out", str(tmp_path / "bad.pt")])
+    with pytest.raises(CheckpointError, match="holds another model"):
+        from legged_lbc.checkpoint import average_checkpoints
+        average_checkpoints([tmp_path / "a.pt", tmp_path / "c.pt"])
