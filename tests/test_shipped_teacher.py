@@ -1,5 +1,5 @@
 """Regression tests of the shipped teachers: the flat one walks forward and turns without falling; the rough one
-crosses 10 cm blocks and climbs and descends 10-12 cm stairs."""
+crosses 10 cm blocks and 1 m hills and climbs and descends 10-12 cm stairs."""
 
 from __future__ import annotations
 
@@ -22,16 +22,17 @@ def test_shipped_teacher_tracks_command(command):
 ROUGH_TEACHER = REPO_ROOT / "export" / "anymal_c" / "teacher_rough.pt"
 
 
-@pytest.mark.parametrize("terrain, min_success", [
-    ("steps:width=0.3,height=0.10", 0.8),                           # measured 16/16 (32 episodes, seed 123: 0.94)
-    ("stairs:step_height=0.10,step_width=0.3,direction=up", 0.8),   # measured 15/16 (seed 123: 0.88)
-    ("stairs:step_height=0.12,step_width=0.3,direction=up", 0.75),  # measured 14/16 (seed 123: 0.88)
-    ("stairs:step_height=0.12,step_width=0.3,direction=down", 0.8),  # measured 16/16 (seed 123: 0.97)
-], ids=["steps_10cm", "stairs_up_10cm", "stairs_up_12cm", "stairs_down_12cm"])
-def test_shipped_rough_teacher_crosses(terrain, min_success):
+@pytest.mark.parametrize("terrain, min_success, min_progress", [
+    ("steps:width=0.3,height=0.10", 0.8, 3.0),                           # measured 15/16 (32 episodes, seed 123: 1.00)
+    ("stairs:step_height=0.10,step_width=0.3,direction=up", 0.8, 3.0),   # measured 15/16 (seed 123: 1.00)
+    ("stairs:step_height=0.12,step_width=0.3,direction=up", 0.75, 3.0),  # measured 16/16 (seed 123: 0.84)
+    ("stairs:step_height=0.12,step_width=0.3,direction=down", 0.8, 3.0),  # measured 16/16 (seed 123: 0.97)
+    ("hills:amplitude=1.0,roughness=0.03,frequency=0.6", 0.6, 2.5),      # measured 13/16, 3.15 m (seed 123: 0.75)
+], ids=["steps_10cm", "stairs_up_10cm", "stairs_up_12cm", "stairs_down_12cm", "hills_1m"])
+def test_shipped_rough_teacher_crosses(terrain, min_success, min_progress):
     """The rough teacher (trained through the SEA-fitted actuator net) at 0.6 m/s forward, 16 episodes × 10 s."""
     cfg = checkpoint_train_config(ROUGH_TEACHER)
     assert cfg.env.actuator.type == "net"
     result = evaluate_checkpoint(ROUGH_TEACHER, cfg.env, 16, 10.0, seed=5, terrain=terrain)
     assert result.success_rate >= min_success
-    assert result.mean_progress_m > 3.0
+    assert result.mean_progress_m > min_progress
