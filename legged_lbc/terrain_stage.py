@@ -226,7 +226,7 @@ class TerrainStage:
         its type was not in the saved mix; at least one type must be shared."""
         if by_type:
             state = self._by_type(state)
-        if not state if by_type else set(state) != set(self.names if self.filters else []):
+        if (not state) if by_type else (set(state) != set(self.names if self.filters else [])):
             raise ConfigError(f"curriculum state has terrain types {sorted(state)}, this env {sorted(self.names)}; "
                               f"resume with the terrain setting the run was started with")
         for name, f in zip(self.names, self.filters):
