@@ -63,6 +63,16 @@ def check_compatible(data: dict, path: str | Path, kind: str, obs_dims: dict[str
                                   f"trained with")
 
 
+def checkpoint_learning_rate(data: dict) -> float | None:
+    """The learning rate a checkpoint's adaptive schedule had reached: its optimizer's, else the one recorded in
+    its infos (exported and averaged checkpoints carry no optimizer); None if neither is there."""
+    groups = (data.get("optimizer_state_dict") or {}).get("param_groups") or []
+    if groups and "lr" in groups[0]:
+        return float(groups[0]["lr"])
+    lr = (data.get("infos") or {}).get("learning_rate")
+    return None if lr is None else float(lr)
+
+
 def remove_partial_writes(run_dir: str | Path) -> list[Path]:
     """Delete the temporaries of `save_atomic` that a killed process (SIGKILL, power loss) left in `run_dir`;
     the checkpoints themselves are never partial. Returns what was removed."""
@@ -99,11 +109,10 @@ def average_checkpoints(paths: list[str | Path]) -> dict:
                                       f"average checkpoints of one model, e.g. one run and its fine-tunings")
         out[key] = {k: torch.stack([d[key][k] for d in datas]).mean(0) if v.is_floating_point() else v
                     for k, v in ref.items()}
-    lrs = [g.get("lr") for d in datas for g in ((d.get("optimizer_state_dict") or {}).get("param_groups") or [])[:1]]
-    lrs += [(d.get("infos") or {}).get("learning_rate") for d in datas]
+    lrs = [lr for d in datas if (lr := checkpoint_learning_rate(d)) is not None]
     infos = dict(last.get("infos") or {})
     infos["averaged_from"] = [str(p) for p in paths]
-    if any(lr is not None for lr in lrs):
-        infos["learning_rate"] = float(min(lr for lr in lrs if lr is not None))
+    if lrs:
+        infos["learning_rate"] = min(lrs)
     out["infos"] = infos
     return out

@@ -60,6 +60,16 @@ class CommandSampler:
             self.hold_heading(yaw)
         return changed
 
+    def steer_all(self, yaw: np.ndarray | None) -> None:
+        """Evaluation with a fixed command: with the base `yaw` (N,) every env keeps that heading (walks straight);
+        with None only the forward-only envs steer (to their tile heading), as in training."""
+        if yaw is None:
+            self.steers[:] = False if self.forward_only is None else self.forward_only
+            return
+        self.steers[:] = True
+        self.heading[:] = yaw
+        self.hold_heading(yaw)
+
     def hold_heading(self, yaw: np.ndarray) -> None:
         """ωz of the steering envs with a nonzero command = heading_gain × (heading − yaw), wrapped and clipped."""
         steer = self.steers & self.drawn.any(axis=1)

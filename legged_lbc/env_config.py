@@ -24,8 +24,8 @@ class CommandConfig:
     zero_prob: float = 0.1
     """Share of commands that are exactly zero (stand still)."""
     heading_gain: float = 0.5
-    """On directional terrain (stairs) ωz holds the tile's heading: ωz = gain × heading error (rad/s per rad),
-    clipped to `ang_vel_z` (legged_gym's heading command); 0 leaves ωz at 0 there."""
+    """Steering envs (stairs, `heading_prob` commands, straight evaluations) get ωz = gain × heading error (rad/s
+    per rad), clipped to `ang_vel_z` (legged_gym's heading command); 0 leaves their ωz at 0."""
     heading_prob: float = 0.0
     """Share of the other commands whose ωz steers (by `heading_gain`) to a heading drawn uniform in [-π, π]
     instead of being drawn itself (legged_gym's heading commands): drift from the heading costs tracking reward."""

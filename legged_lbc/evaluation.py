@@ -101,13 +101,8 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         env.commands.fixed = np.asarray(command, dtype=np.float64)
     env.reset_envs(np.arange(n))
     holds = terrain and hold_heading and command[2] == 0.0
-    if holds:   # walk straight: ωz holds the start heading (legged_gym's heading command)
-        env.commands.steers[:] = True
-        env.commands.heading[:] = yaw_of(env.state.base_rot)
-        env.commands.hold_heading(env.commands.heading)
-    elif terrain:
-        fwd = env.commands.forward_only
-        env.commands.steers[:] = False if fwd is None else fwd
+    if terrain:   # walk straight: ωz holds the start heading (legged_gym's heading command)
+        env.commands.steer_all(yaw_of(env.state.base_rot) if holds else None)
     obs = env._observe()
     steps = int(round(seconds / env.dt))
     push_on = int(round(max(0.0, seconds - PUSH_DURATION_S) / 2 / env.dt)) if push else -1

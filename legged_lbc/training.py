@@ -19,7 +19,7 @@ from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 from tqdm import tqdm
 
-from legged_lbc.checkpoint import check_compatible, load_checkpoint, save_atomic
+from legged_lbc.checkpoint import check_compatible, checkpoint_learning_rate, load_checkpoint, save_atomic
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
@@ -210,9 +210,7 @@ class TeacherRunner(OnPolicyRunner):
         0.01) and undid the flat gait in one iteration (measured). Exported checkpoints carry no optimizer:
         then the learning rate export_policy.py recorded, else FINETUNE_LEARNING_RATE."""
         data = load_checkpoint(path)
-        groups = (data.get("optimizer_state_dict") or {}).get("param_groups") or []
-        exported_lr = (data.get("infos") or {}).get("learning_rate")   # scripts/export_policy.py keeps it
-        lr = float(groups[0]["lr"]) if groups and "lr" in groups[0] else float(exported_lr or FINETUNE_LEARNING_RATE)
+        lr = checkpoint_learning_rate(data) or FINETUNE_LEARNING_RATE
         self.alg.learning_rate = min(lr, self.alg.learning_rate)
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.checkpoint import load_checkpoint, save_atomic
+from legged_lbc.checkpoint import checkpoint_learning_rate, load_checkpoint, save_atomic
 from legged_lbc.evaluation import evaluate_checkpoint
 from legged_lbc.policy import checkpoint_train_config
 
@@ -57,9 +57,9 @@ def main(argv: list[str] | None = None) -> int:
 
     data = load_checkpoint(args.checkpoint)
     shipped = {k: v for k, v in data.items() if k != "optimizer_state_dict"}
-    groups = (data.get("optimizer_state_dict") or {}).get("param_groups") or []
-    if groups and "lr" in groups[0]:   # where the adaptive schedule was: fine-tuning continues from here
-        shipped["infos"] = {**(shipped.get("infos") or {}), "learning_rate": float(groups[0]["lr"])}
+    lr = checkpoint_learning_rate(data)
+    if lr is not None:   # where the adaptive schedule was: fine-tuning continues from here
+        shipped["infos"] = {**(shipped.get("infos") or {}), "learning_rate": lr}
     out = Path(args.out)
     save_atomic(shipped, out)
     cfg = checkpoint_train_config(out)
