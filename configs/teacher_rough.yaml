@@ -24,9 +24,14 @@ env:
   # type's particle filter. Flat keeps the omnidirectional gait (rough-only training rolled over on flat). Stairs
   # up and down have filters of their own: one filter over both directions averages an easy descent with a failed
   # climb into the desirable band, and climbing 0.12 m fell from 0.94 to 0 while its step height stayed ~0.14.
-  terrain: curriculum:hills,stairs:direction=up,steps,hills,stairs:direction=down,flat,hills,stairs:direction=up
+  # Two of the three hills filters keep the evaluated frequency 0.6: free, all three sat at 0.27-0.34 (the easy
+  # end) while amplitude rose, and hills 1.0 at frequency 0.6 stayed at 0.75.
+  terrain: curriculum:hills,stairs:direction=up,steps,hills:frequency=0.6,stairs:direction=down,flat,hills:frequency=0.6,stairs:direction=up
   terrain_edge_margin: 0.5
-  curriculum: {}                           # overrides of terrains/curriculum.yaml, e.g. {n_evaluate: 10}
+  # overrides of terrains/curriculum.yaml. On stairs a step counts as traversed at half the commanded speed (the
+  # evaluation's success); with DESIGN's 0.2 m/s the filters kept 0.14 m risers that the robot climbed at 0.25 m/s
+  # for a 0.6 m/s command, and stairs 0.12 up stayed at 0.84.
+  curriculum: {directional_velocity_threshold: 1.0}
   commands:
     lin_vel_x: [-1.0, 1.0]
     lin_vel_y: [-0.5, 0.5]

@@ -76,7 +76,6 @@ class TerrainStage:
         self.names = self._type_names()
         self.filters = ([ParticleFilterCurriculum(s, curriculum_cfg, np.random.default_rng(rng.integers(2**63)))
                          for s in self.specs] if self.use_curriculum else [])
-        self.velocity_threshold = curriculum_cfg.velocity_threshold
         self.velocity_alpha = min(1.0, policy_dt / max(curriculum_cfg.velocity_window_s, 1e-9))
         self.warmup_steps = int(round(curriculum_cfg.velocity_window_s / policy_dt))
         probes = [s.generate(np.random.default_rng(0)) for s in self.specs]
@@ -92,6 +91,10 @@ class TerrainStage:
         for i in range(num_envs):
             self.query.set(i, self.base_tile)
         self.directional = np.array([self.specs[t].name in DIRECTIONAL_TYPES for t in self.type_of_env])
+        cap = curriculum_cfg.velocity_threshold
+        directional_cap = cap if curriculum_cfg.directional_velocity_threshold is None \
+            else curriculum_cfg.directional_velocity_threshold
+        self.velocity_threshold = np.where(self.directional, directional_cap, cap)   # (N,) m/s
         self.particle = np.full(num_envs, -1, dtype=np.int64)
         self.tiles: list[Heightfield | None] = [None] * num_envs
         self._tr_sum = np.zeros(num_envs)
@@ -222,8 +225,9 @@ class TerrainStage:
         """Restore `state_dict()`; the terrain types must be the same as when it was saved. `restart_at`: the
         iteration this run continues from when its count starts anew (`ParticleFilterCurriculum.restart_at`).
         `by_type` (fine-tuning with another mix, e.g. `curriculum:hills,stairs,steps,hills,flat` after `rough`):
-        a filter without a saved one of its name starts from the first saved filter of its type, or fresh if
-        its type was not in the saved mix; at least one type must be shared."""
+        a filter without a saved one of its name and free parameters starts from the first saved filter of its
+        type with the same free parameters, or fresh if there is none (a new type, or a parameter now fixed);
+        at least one filter must continue."""
         if by_type:
             state = self._by_type(state)
         if (not state) if by_type else (set(state) != set(self.names if self.filters else [])):
@@ -236,13 +240,13 @@ class TerrainStage:
                 f.restart_at(restart_at)
 
     def _by_type(self, state: dict[str, Any]) -> dict[str, Any]:
-        first_of_type: dict[str, Any] = {}
-        for saved_name, saved in state.items():
-            first_of_type.setdefault(saved_name.rstrip("0123456789"), saved)
         out = {}
-        for name, spec in zip(self.names, self.specs):
-            if name in state or spec.name in first_of_type:
-                out[name] = state.get(name, first_of_type.get(spec.name))
+        for name, spec, f in zip(self.names, self.specs, self.filters):
+            same_type = [s for n, s in state.items() if n.rstrip("0123456789") == spec.name and f.fits(s)]
+            if name in state and f.fits(state[name]):
+                out[name] = state[name]
+            elif same_type:
+                out[name] = same_type[0]
         return out
 
     def save_plots(self, folder: str | Path) -> list[Path]:

@@ -11,3 +11,4 @@ replay_size: 1000       # replay memory capacity (FIFO)
 max_wait: 50            # iterations an update may wait for n_traj trajectories per particle
 velocity_threshold: 0.2 # m/s, for the caller's traversability (command-projected base velocity)
 velocity_window_s: 1.0  # s, the base velocity is averaged over this window (and the first window of an episode skipped)
+directional_velocity_threshold: null  # m/s, the threshold on directional types (stairs); null: velocity_threshold

@@ -42,6 +42,7 @@ class CurriculumConfig:
     replay_size: int = 1000
     max_wait: int = 50                    # extra iterations an update may wait for n_traj per particle
     velocity_threshold: float = 0.2       # m/s, used by the caller's traversability
+    directional_velocity_threshold: float | None = None  # m/s, the threshold on directional types (stairs); None: as above
     velocity_window_s: float = 1.0        # s, averaging window of the base velocity for the traversability
 
     def validate(self) -> None:
@@ -237,7 +238,7 @@ class ParticleFilterCurriculum:
 
     def state_dict(self) -> dict[str, Any]:
         """Plain-Python state (lists, ints, floats; JSON-serialisable) for checkpoints."""
-        return {"particles": self.particles.tolist(), "generation": self.generation,
+        return {"params": list(self.names), "particles": self.particles.tolist(), "generation": self.generation,
                 "generations": [[g, p.tolist()] for g, p in self._generations.items()],
                 "replay": [list(r) for r in self.replay], "last_update": int(self._last_update),
                 "counts": dict(self.counts),
@@ -245,8 +246,19 @@ class ParticleFilterCurriculum:
                              "weights": h["weights"].tolist(), "counts": h["counts"].tolist()} for h in self.history],
                 "rng": self.rng.bit_generator.state}
 
+    def fits(self, state: dict[str, Any]) -> bool:
+        """Whether `state_dict()` output has this filter's free parameters (states saved before the parameter
+        names were recorded are compared by their number of parameters)."""
+        params = state.get("params")
+        if params is not None:
+            return list(params) == self.names
+        return np.asarray(state["particles"]).reshape(self.cfg.n_particle, -1).shape[1] == len(self.names)
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore `state_dict()` output (e.g. on resume); the current window of measurements restarts."""
+        if not self.fits(state):
+            raise ValueError(f"curriculum state for '{self.spec}' has parameters {state.get('params')}, this filter "
+                             f"{self.names}")
         particles = np.asarray(state["particles"], dtype=np.int64).reshape(self.cfg.n_particle, len(self.names))
         if (particles < 0).any() or (particles >= self.sizes).any():
             raise ValueError(f"curriculum state for '{self.spec}' does not fit its parameter grid {self.sizes.tolist()}")
