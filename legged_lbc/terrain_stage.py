@@ -192,11 +192,17 @@ class TerrainStage:
         """Record the finished trajectories' traversability (0 after a fall) in their filters."""
         if not self.use_curriculum:
             return
-        for i in env_ids:
-            if self.particle[i] < 0 or self._tr_count[i] == 0:
-                continue
-            tr = 0.0 if fell[i] else self._tr_sum[i] / self._tr_count[i]
-            self.filters[self.type_of_env[i]].record(int(self.particle[i]), float(tr))
+        tr = self.traversability(env_ids, fell)
+        for i, t in zip(env_ids, tr):
+            if self.particle[i] >= 0 and np.isfinite(t):
+                self.filters[self.type_of_env[i]].record(int(self.particle[i]), float(t))
+
+    def traversability(self, env_ids: np.ndarray, fell: np.ndarray) -> np.ndarray:
+        """(len(env_ids),) share of the counted steps since reset that traversed; `fell` (N,) over all envs: 0
+        after a fall; NaN where no step was counted."""
+        count = self._tr_count[env_ids]
+        tr = np.divide(self._tr_sum[env_ids], count, out=np.full(len(count), np.nan), where=count > 0)
+        return np.where(np.asarray(fell, dtype=bool)[env_ids] & (count > 0), 0.0, tr)
 
     # ------------------------------------------------------------------ training loop
     def end_iteration(self, iteration: int) -> bool:

@@ -17,7 +17,8 @@ from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.evaluation import eval_env_config, evaluate
 from legged_lbc.randomization import RandomizationConfig
-from legged_lbc.terrain import height_at
+from legged_lbc.terrain import CurriculumConfig, height_at
+from legged_lbc.terrain_stage import TerrainStage
 from legged_lbc.training import TeacherRunner, TrainConfig
 
 SIZES = {"policy": 124, "privileged": 79, "critic": 203}
@@ -186,14 +187,18 @@ def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     env3.close()
 
     # Another mix (more stairs envs; a new type): every filter starts from its type's saved one, a new type fresh.
+    # A filter whose free parameters changed (hills with its frequency fixed) starts fresh too.
     for terrain, kept in (("curriculum:hills,stairs,steps,stairs", True), ("curriculum:slippery_hills", False),
-                          ("curriculum:hills,slippery_hills", True)):
+                          ("curriculum:hills,slippery_hills", True), ("curriculum:hills:frequency=0.6,hills", True)):
         cfg.env.terrain, cfg.env.num_envs = terrain, 4
         env4 = LeggedEnv(cfg.env)
         runner4 = TeacherRunner(env4, cfg, log_dir=None)
         assert runner4.continue_curriculum(str(tmp_path / "exported.pt")) == kept
         mixed = env4.curriculum_state()
-        if terrain.endswith("slippery_hills") and kept:
+        if "frequency" in terrain:
+            assert mixed["hills1"]["particles"] == state["hills"]["particles"]
+            assert mixed["hills0"]["params"] == ["roughness", "amplitude"] and mixed["hills0"]["generation"] == 0
+        elif terrain.endswith("slippery_hills") and kept:
             assert mixed["hills"]["particles"] == state["hills"]["particles"]
             assert mixed["slippery_hills"]["generation"] == 0 and mixed["slippery_hills"]["last_update"] == 0
         elif kept:
@@ -335,6 +340,20 @@ def test_play_applies_env_overrides(capsys):
         play.main(["--policy", str(REPO_ROOT / "export/anymal_c/teacher_flat.pt"), "--video", "unused.mp4",
                    "env.actions.ftg.no_such_key=0.2"])
     assert "unknown config key 'env.actions.ftg.no_such_key'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("directional_threshold, expected", [(None, [1.0, 1.0]), (1.0, [1.0, 0.0])])
+def test_stairs_traversability_can_ask_for_half_the_commanded_speed(directional_threshold, expected):
+    """Hills and stairs envs walking at 0.25 m/s under a 0.6 m/s command: DESIGN's 0.2 m/s threshold counts both
+    as traversing; `directional_velocity_threshold: 1.0` asks stairs for half the commanded speed (0.3 m/s)."""
+    cfg = CurriculumConfig(velocity_window_s=0.02, directional_velocity_threshold=directional_threshold)
+    stage = TerrainStage("curriculum:hills,stairs", 2, np.random.default_rng(0), cfg, edge_margin=0.5)
+    vel, cmd = np.array([[0.25, 0.0, 0.0]] * 2), np.array([[0.6, 0.0, 0.0]] * 2)
+    for _ in range(20):
+        stage.track(vel, cmd, yaw=np.zeros(2))
+    ids = np.arange(2)
+    assert stage.traversability(ids, np.zeros(2, bool)).tolist() == expected
+    assert stage.traversability(ids, np.ones(2, bool)).tolist() == [0.0, 0.0]     # a fall
 
 
 def test_stairs_commands_hold_the_tile_heading():
