@@ -8,6 +8,7 @@ import re
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import Callable
 
 import torch
 
@@ -116,3 +117,24 @@ def average_checkpoints(paths: list[str | Path]) -> dict:
         infos["learning_rate"] = min(lrs)
     out["infos"] = infos
     return out
+
+
+def greedy_soup(paths: list[str | Path], score: Callable[[Path], float],
+                on_step: Callable[[str, float, bool], None] | None = None) -> tuple[list[str], float]:
+    """A greedy soup (Wortsman et al. 2022): start from `paths[0]` and take each next checkpoint only if the
+    uniform average of the kept ones and it scores higher than the kept ones alone. `score` maps a checkpoint
+    file to a number (e.g. mean success on held-out evaluations); `on_step(path, score, kept)` reports each
+    candidate. Returns the kept paths and their score."""
+    kept = [str(paths[0])]
+    best = score(Path(kept[0]))
+    with tempfile.TemporaryDirectory() as tmp:
+        trial = Path(tmp) / "soup.pt"
+        for p in paths[1:]:
+            torch.save(average_checkpoints(kept + [str(p)]), trial)
+            s = score(trial)
+            if s > best:
+                kept.append(str(p))
+                best = s
+            if on_step is not None:
+                on_step(str(p), s, kept[-1] == str(p))
+    return kept, best

@@ -52,6 +52,12 @@ def parse_terrain(text: str) -> tuple[list[TerrainSpec], bool]:
     return [TerrainSpec.parse(t) for t in items], True
 
 
+def filter_names(specs: list[TerrainSpec]) -> list[str]:
+    """The curriculum filters' names: the type, with its position in the mix where a type repeats ('hills3')."""
+    names = [s.name for s in specs]
+    return [n if names.count(n) == 1 else f"{n}{i}" for i, n in enumerate(names)]
+
+
 @dataclass
 class Spawn:
     """Spawn poses of the reset envs."""
@@ -73,7 +79,7 @@ class TerrainStage:
         k = len(self.specs)
         self.type_of_env = np.arange(num_envs) % k
         self.rank_in_type = np.arange(num_envs) // k
-        self.names = self._type_names()
+        self.names = filter_names(self.specs)
         self.filters = ([ParticleFilterCurriculum(s, curriculum_cfg, np.random.default_rng(rng.integers(2**63)))
                          for s in self.specs] if self.use_curriculum else [])
         self.velocity_alpha = min(1.0, policy_dt / max(curriculum_cfg.velocity_window_s, 1e-9))
@@ -105,9 +111,6 @@ class TerrainStage:
         self.hfield_id = -1
         self._grid_pts: np.ndarray | None = None
 
-    def _type_names(self) -> list[str]:
-        names = [s.name for s in self.specs]
-        return [n if names.count(n) == 1 else f"{n}{i}" for i, n in enumerate(names)]
 
     # ------------------------------------------------------------------ model
     def add_to_spec(self, spec: mujoco.MjSpec) -> None:

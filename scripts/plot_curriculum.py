@@ -17,6 +17,7 @@ import legged_lbc  # noqa: F401  (threading setup before torch)
 from legged_lbc.checkpoint import CheckpointError, load_checkpoint
 from legged_lbc.terrain import load_curriculum_config
 from legged_lbc.terrain.curriculum import ParticleFilterCurriculum
+from legged_lbc.terrain_stage import filter_names, parse_terrain
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,11 +32,14 @@ def main(argv: list[str] | None = None) -> int:
     if not infos.get("curriculum"):
         parser.error(f"checkpoint {args.checkpoint} has no curriculum state (not a terrain-curriculum run)")
     state = json.loads(infos["curriculum"])
-    overrides = [f"{k}={v}" for k, v in ((infos.get("config") or {}).get("env", {}).get("curriculum") or {}).items()]
+    env_cfg = (infos.get("config") or {}).get("env", {})
+    overrides = [f"{k}={v}" for k, v in (env_cfg.get("curriculum") or {}).items()]
+    specs, _ = parse_terrain(env_cfg["terrain"]) if env_cfg.get("terrain") else ([], False)
+    spec_of = dict(zip(filter_names(specs), specs))     # the run's specs keep their fixed parameters
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for name, filter_state in state.items():
-        spec = "".join(c for c in name if not c.isdigit())   # 'steps2' -> 'steps' for repeated types
+        spec = spec_of.get(name, name.rstrip("0123456789"))   # 'steps2' -> 'steps' for repeated types
         pf = ParticleFilterCurriculum(spec, load_curriculum_config(overrides=overrides))
         pf.load_state_dict(filter_state)
         path = out / f"curriculum_{name}.png"

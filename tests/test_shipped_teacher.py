@@ -23,11 +23,11 @@ ROUGH_TEACHER = REPO_ROOT / "export" / "anymal_c" / "teacher_rough.pt"
 
 
 @pytest.mark.parametrize("terrain, min_success, min_progress", [
-    ("steps:width=0.3,height=0.10", 0.8, 3.0),                           # measured 15/16 (32 episodes, seed 123: 1.00)
-    ("stairs:step_height=0.10,step_width=0.3,direction=up", 0.8, 3.0),   # measured 15/16 (seed 123: 1.00)
-    ("stairs:step_height=0.12,step_width=0.3,direction=up", 0.75, 3.0),  # measured 16/16 (seed 123: 0.84)
-    ("stairs:step_height=0.12,step_width=0.3,direction=down", 0.8, 3.0),  # measured 16/16 (seed 123: 0.97)
-    ("hills:amplitude=1.0,roughness=0.03,frequency=0.6", 0.6, 2.5),      # measured 13/16, 3.15 m (seed 123: 0.75)
+    ("steps:width=0.3,height=0.10", 0.8, 3.0),                           # measured 16/16 (32 episodes, seed 123: 1.00)
+    ("stairs:step_height=0.10,step_width=0.3,direction=up", 0.8, 3.0),   # measured 16/16 (seed 123: 1.00)
+    ("stairs:step_height=0.12,step_width=0.3,direction=up", 0.8, 3.0),   # measured 16/16 (seed 123: 0.97)
+    ("stairs:step_height=0.12,step_width=0.3,direction=down", 0.8, 3.0),  # measured 16/16 (seed 123: 1.00)
+    ("hills:amplitude=1.0,roughness=0.03,frequency=0.6", 0.6, 2.5),      # measured 12/16, 3.13 m (seed 123: 0.69)
 ], ids=["steps_10cm", "stairs_up_10cm", "stairs_up_12cm", "stairs_down_12cm", "hills_1m"])
 def test_shipped_rough_teacher_crosses(terrain, min_success, min_progress):
     """The rough teacher (trained through the SEA-fitted actuator net) at 0.6 m/s forward, 16 episodes × 10 s."""

@@ -342,6 +342,20 @@ def test_play_applies_env_overrides(capsys):
     assert "unknown config key 'env.actions.ftg.no_such_key'" in capsys.readouterr().err
 
 
+def test_plot_curriculum_uses_the_runs_specs(tmp_path):
+    """A mix with a fixed parameter (`hills:frequency=0.6`): the plot script rebuilds each filter from the run's
+    spec, so the saved particles (roughness, amplitude) fit."""
+    sys.path.insert(0, str(REPO_ROOT / "scripts"))
+    from plot_curriculum import main as plot_main
+
+    terrain = "curriculum:hills:frequency=0.6,hills"
+    stage = TerrainStage(terrain, 2, np.random.default_rng(0), CurriculumConfig(), edge_margin=0.5)
+    torch.save({"actor_state_dict": {}, "infos": {"config": {"env": {"terrain": terrain}},
+                                                  "curriculum": json.dumps(stage.state_dict())}}, tmp_path / "c.pt")
+    assert plot_main(["--checkpoint", str(tmp_path / "c.pt"), "--out-dir", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == ["curriculum_hills0.png", "curriculum_hills1.png"]
+
+
 @pytest.mark.parametrize("directional_threshold, expected", [(None, [1.0, 1.0]), (1.0, [1.0, 0.0])])
 def test_stairs_traversability_can_ask_for_half_the_commanded_speed(directional_threshold, expected):
     """Hills and stairs envs walking at 0.25 m/s under a 0.6 m/s command: DESIGN's 0.2 m/s threshold counts both

@@ -163,3 +163,25 @@ def test_averaged_checkpoint_is_the_weight_mean_and_refuses_other_models(tmp_pat
     with pytest.raises(CheckpointError, match="holds another model"):
         from legged_lbc.checkpoint import average_checkpoints
         average_checkpoints([tmp_path / "a.pt", tmp_path / "c.pt"])
+
+
+def test_greedy_soup_keeps_only_checkpoints_that_raise_the_score(tmp_path):
+    """The greedy soup takes a candidate only if the average with it scores higher: with the score "closeness of
+    the first weight to 1.0", from a start at 0 it keeps +2 (average 1.0) and then skips +1 and -5."""
+    from legged_lbc.checkpoint import greedy_soup
+
+    shipped = load_checkpoint(REPO_ROOT / "export/anymal_c/teacher_rough.pt")
+    key = next(k for k, v in shipped["actor_state_dict"].items() if v.is_floating_point())
+    paths = []
+    for name, value in (("start", 0.0), ("plus2", 2.0), ("plus1", 1.0), ("minus5", -5.0)):
+        actor = dict(shipped["actor_state_dict"])
+        actor[key] = torch.full_like(actor[key], value)
+        torch.save({**shipped, "actor_state_dict": actor}, tmp_path / f"{name}.pt")
+        paths.append(tmp_path / f"{name}.pt")
+
+    def score(path):
+        return -abs(float(load_checkpoint(path)["actor_state_dict"][key].mean()) - 1.0)
+    seen = []
+    kept, best = greedy_soup(paths, score, on_step=lambda p, s, k: seen.append((p, k)))
+    assert kept == [str(paths[0]), str(paths[1])] and best == pytest.approx(0.0)
+    assert [k for _, k in seen] == [True, False, False]
