@@ -132,9 +132,10 @@ def greedy_soup(paths: list[str | Path], score: Callable[[Path], float],
         for p in paths[1:]:
             torch.save(average_checkpoints(kept + [str(p)]), trial)
             s = score(trial)
-            if s > best:
+            better = s > best
+            if better:
                 kept.append(str(p))
                 best = s
             if on_step is not None:
-                on_step(str(p), s, kept[-1] == str(p))
+                on_step(str(p), s, better)
     return kept, best

@@ -111,7 +111,6 @@ class TerrainStage:
         self.hfield_id = -1
         self._grid_pts: np.ndarray | None = None
 
-
     # ------------------------------------------------------------------ model
     def add_to_spec(self, spec: mujoco.MjSpec) -> None:
         """Add the hfield asset and its world geom (flat until the first reset)."""

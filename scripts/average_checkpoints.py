@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-
 from pathlib import Path
 
 from legged_lbc.checkpoint import CheckpointError, average_checkpoints, greedy_soup, save_atomic
