@@ -58,6 +58,11 @@ def filter_names(specs: list[TerrainSpec]) -> list[str]:
     return [n if names.count(n) == 1 else f"{n}{i}" for i, n in enumerate(names)]
 
 
+def filter_type(name: str) -> str:
+    """The terrain type of a `filter_names` name ('hills3' -> 'hills')."""
+    return name.rstrip("0123456789")
+
+
 @dataclass
 class Spawn:
     """Spawn poses of the reset envs."""
@@ -250,7 +255,7 @@ class TerrainStage:
     def _by_type(self, state: dict[str, Any]) -> dict[str, Any]:
         out = {}
         for name, spec, f in zip(self.names, self.specs, self.filters):
-            same_type = [s for n, s in state.items() if n.rstrip("0123456789") == spec.name and f.fits(s)]
+            same_type = [s for n, s in state.items() if filter_type(n) == spec.name and f.fits(s)]
             if name in state and f.fits(state[name]):
                 out[name] = state[name]
             elif same_type:

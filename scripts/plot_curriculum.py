@@ -17,7 +17,7 @@ import legged_lbc  # noqa: F401  (threading setup before torch)
 from legged_lbc.checkpoint import CheckpointError, load_checkpoint
 from legged_lbc.terrain import load_curriculum_config
 from legged_lbc.terrain.curriculum import ParticleFilterCurriculum
-from legged_lbc.terrain_stage import filter_names, parse_terrain
+from legged_lbc.terrain_stage import filter_names, filter_type, parse_terrain
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for name, filter_state in state.items():
-        spec = spec_of.get(name, name.rstrip("0123456789"))   # 'steps2' -> 'steps' for repeated types
+        spec = spec_of.get(name, filter_type(name))   # without the run's terrain string: the type's free params
         pf = ParticleFilterCurriculum(spec, load_curriculum_config(overrides=overrides))
         pf.load_state_dict(filter_state)
         path = out / f"curriculum_{name}.png"
