@@ -5,11 +5,12 @@ On heightfield terrain the default command is 0.6 m/s forward (across stairs), a
 the robot does not fall and progresses along the commanded direction by at least half the commanded speed
 × the evaluation time (reaching the tile's edge ends its episode early, as a success if far enough).
 A straight command (ωz = 0) there steers ωz back to the start heading, as legged_gym's heading command.
-An optional lateral push (N) is held on the base for 5 s in the middle of the episodes."""
+An optional lateral push (N) is held on the base for 5 s in the middle of the episodes. `EvalResult.per_episode`
+keeps each episode's outcome (fall time, progress, lowest foot friction) for failure analysis."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -42,6 +43,10 @@ class EvalResult:
     mean_progress_m: float | None = None
     push_n: float | None = None
     holds_heading: bool | None = None
+    slow_rate: float | None = None
+    """Terrain: share of episodes without a fall whose progress stayed below the success bar."""
+    per_episode: dict[str, list] | None = field(default=None, repr=False)
+    """Per episode: success, fall_time_s (None: no fall), min_foot_friction and, on terrain, progress_m."""
 
     def walks(self) -> bool:
         """The walking criterion of the flat-ground teacher issue."""
@@ -51,7 +56,7 @@ class EvalResult:
 
     def as_dict(self) -> dict:
         """The metrics; terrain/progress/push keys only where they apply (flat output is unchanged)."""
-        return {k: v for k, v in self.__dict__.items() if v is not None}
+        return {k: v for k, v in self.__dict__.items() if v is not None and k != "per_episode"}
 
 
 def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
@@ -104,6 +109,8 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     if terrain:   # walk straight: ωz holds the start heading (legged_gym's heading command)
         env.commands.steer_all(yaw_of(env.state.base_rot) if holds else None)
     obs = env._observe()
+    friction = env.friction.min(axis=1).copy()      # this episode's (a fall resets the env and redraws it)
+    fall_time = np.full(n, np.nan)
     steps = int(round(seconds / env.dt))
     push_on = int(round(max(0.0, seconds - PUSH_DURATION_S) / 2 / env.dt)) if push else -1
     push_off = push_on + int(round(PUSH_DURATION_S / env.dt)) if push else -1
@@ -132,7 +139,9 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         since_change += env.dt
         valid = ~fell & (since_change > SETTLE_S)
         timeouts = extras["time_outs"].numpy()
-        fell |= dones.numpy() & ~timeouts
+        new_fall = dones.numpy() & ~timeouts & ~fell
+        fall_time[new_fall] = (step + 1) * env.dt
+        fell |= new_fall
         valid &= ~fell
         if terrain:
             live = ~finished & ~dones.numpy()
@@ -153,12 +162,18 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         env.set_external_force(np.zeros((n, 3)))
     success = ~fell
     extra: dict = {"push_n": float(push) if push else None}
+    per_episode: dict[str, list] = {"fall_time_s": [None if np.isnan(t) else float(t) for t in fall_time],
+                                    "min_foot_friction": friction.tolist()}
     if terrain:
-        success &= progress >= PROGRESS_SHARE * speed * seconds
-        extra.update(terrain=env.cfg.terrain, mean_progress_m=float(progress.mean()), holds_heading=bool(holds))
+        far_enough = progress >= PROGRESS_SHARE * speed * seconds
+        extra.update(terrain=env.cfg.terrain, mean_progress_m=float(progress.mean()), holds_heading=bool(holds),
+                     slow_rate=float(np.mean(~fell & ~far_enough)))
+        success &= far_enough
+        per_episode["progress_m"] = progress.tolist()
+    per_episode["success"] = success.tolist()
     return EvalResult(success_rate=float(np.mean(success)), fall_rate=float(np.mean(fell)),
                       mean_lin_vel_error=lin_err_sum / max(count, 1), mean_yaw_rate_error=yaw_err_sum / max(count, 1),
-                      episodes=n, seconds=seconds, **extra)
+                      episodes=n, seconds=seconds, per_episode=per_episode, **extra)
 
 
 def parse_command(text: str | None) -> tuple[float, float, float] | None:

@@ -12,17 +12,21 @@ is 0.6 m/s forward, across the features, and success also needs progress along t
 at least half the commanded speed x the time (mean_progress_m is reported). With ωz = 0 commanded, ωz steers
 back to the start heading, ωz = heading_gain x heading error (legged_gym's heading command; --no-heading-hold
 keeps ωz = 0 except on stairs, which steer to the stair direction as in training). --push N holds a lateral
-N-newton force on the base for 5 s in the middle of the episodes.
+N-newton force on the base for 5 s in the middle of the episodes. On terrain, slow_rate is the share of episodes
+that did not fall but progressed too little; --per-episode FILE.csv writes each episode's success, fall time,
+progress and lowest foot friction (which episodes fail, and how).
 
 Examples:
   python scripts/evaluate.py --policy export/anymal_c/teacher_flat.pt --terrain flat --episodes 64 --seconds 10
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain stairs:step_height=0.1,step_width=0.3
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain hills:amplitude=1.0 --push 150
+  python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --terrain hills:amplitude=1.0 --per-episode h.csv
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 from pathlib import Path
@@ -48,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-heading-hold", action="store_true",
                         help="on terrain, do not steer a straight command back to the start heading")
     parser.add_argument("--json", help="also write the metrics here")
+    parser.add_argument("--per-episode", metavar="CSV", help="also write one row per episode here")
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value")
     args = parser.parse_args(argv)
     try:
@@ -63,13 +68,26 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))
     policy = load_policy(args.policy, env)
-    result = evaluate(env, policy, args.seconds, command, push=args.push,
-                      hold_heading=not args.no_heading_hold).as_dict()
+    outcome = evaluate(env, policy, args.seconds, command, push=args.push, hold_heading=not args.no_heading_hold)
     env.close()
+    result = outcome.as_dict()
     print(json.dumps(result, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
+    if args.per_episode:
+        write_per_episode(outcome.per_episode, Path(args.per_episode))
     return 0
+
+
+def write_per_episode(per_episode: dict[str, list], path: Path) -> None:
+    """One CSV row per episode (an empty fall_time_s: no fall)."""
+    columns = ["success", "fall_time_s", "progress_m", "min_foot_friction"]
+    columns = [c for c in columns if c in per_episode]
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["episode", *columns])
+        for i, row in enumerate(zip(*(per_episode[c] for c in columns))):
+            writer.writerow([i, *("" if v is None else (round(v, 4) if isinstance(v, float) else v) for v in row)])
 
 
 if __name__ == "__main__":

@@ -268,6 +268,13 @@ def test_evaluation_on_stairs_reports_success_rate():
     d = res.as_dict()
     assert 0.0 <= d["success_rate"] <= 1.0 and d["terrain"].startswith("stairs") and "mean_progress_m" in d
     assert d["push_n"] == 80.0
+    ep = res.per_episode                          # the outcome of each episode adds up to the rates
+    assert all(len(v) == 4 for v in ep.values()) and "per_episode" not in d
+    assert np.mean(ep["success"]) == res.success_rate
+    assert np.mean([t is not None for t in ep["fall_time_s"]]) == res.fall_rate
+    assert all(t is None or 0.0 < t <= 1.5 for t in ep["fall_time_s"])
+    assert res.success_rate + res.fall_rate + res.slow_rate == pytest.approx(1.0)
+    assert np.allclose(ep["min_foot_friction"], [t.friction for t in env.terrain_stage.tiles])   # no randomization
     env.close()
 
 
@@ -290,11 +297,15 @@ def _evaluate_cli():
 
 def test_evaluate_cli_on_stairs(tiny_checkpoint, tmp_path, capsys):
     out = tmp_path / "m.json"
+    rows = tmp_path / "episodes.csv"
     rc = _evaluate_cli().main(["--policy", str(tiny_checkpoint), "--terrain", "stairs:step_height=0.1,step_width=0.3",
-                               "--episodes", "2", "--seconds", "0.5", "--json", str(out), "env.num_threads=1"])
+                               "--episodes", "2", "--seconds", "0.5", "--json", str(out), "--per-episode", str(rows),
+                               "env.num_threads=1"])
     assert rc == 0
     d = json.loads(out.read_text())
-    assert set(d) >= {"success_rate", "fall_rate", "mean_progress_m", "terrain"}
+    assert set(d) >= {"success_rate", "fall_rate", "mean_progress_m", "terrain", "slow_rate"}
+    lines = rows.read_text().splitlines()
+    assert lines[0] == "episode,success,fall_time_s,progress_m,min_foot_friction" and len(lines) == 3
 
 
 @pytest.mark.parametrize("terrain, message", [
