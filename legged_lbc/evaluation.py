@@ -109,7 +109,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     if terrain:   # walk straight: ωz holds the start heading (legged_gym's heading command)
         env.commands.steer_all(yaw_of(env.state.base_rot) if holds else None)
     obs = env._observe()
-    friction = env.friction.min(axis=1).copy()      # this episode's (a fall resets the env and redraws it)
+    friction = env.friction.min(axis=1)      # a new array: this episode's (a fall resets the env and redraws it)
     fall_time = np.full(n, np.nan)
     steps = int(round(seconds / env.dt))
     push_on = int(round(max(0.0, seconds - PUSH_DURATION_S) / 2 / env.dt)) if push else -1
