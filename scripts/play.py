@@ -6,6 +6,9 @@ Examples:
       --video walk.mp4 --command 0.6,0,0
   python scripts/play.py --policy export/anymal_c/teacher_rough.pt --terrain stairs:step_height=0.12 \\
       --video stairs.mp4
+  # film episode 34 of `evaluate.py --terrain T --episodes 64 --seed 7` (a failure in its --per-episode CSV)
+  python scripts/play.py --policy export/anymal_c/teacher_rough.pt --terrain T --episodes 64 --seed 7 \\
+      --episode 34 --video ep34.mp4    # T = hills:amplitude=1.0,roughness=0.03,frequency=0.6
 """
 
 from __future__ import annotations
@@ -36,6 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--video", required=True, help="output .mp4")
     parser.add_argument("--command", help="fixed command vx,vy,wz (default: drawn every 5 s)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=int, default=1, help="simulate this many episodes, as evaluate.py "
+                        "--episodes with the same --seed does (the same rollouts), and film one of them")
+    parser.add_argument("--episode", type=int, default=0, help="which of the --episodes to film (0-based, the "
+                        "row of evaluate.py --per-episode)")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value (as in evaluate.py)")
@@ -45,12 +52,15 @@ def main(argv: list[str] | None = None) -> int:
             specs, is_curriculum = parse_terrain(args.terrain)
             if is_curriculum or len(specs) != 1:
                 raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {args.terrain!r}")
+        if not 0 <= args.episode < args.episodes:
+            raise ConfigError(f"--episode must be in [0, --episodes) = [0, {args.episodes}), got {args.episode}")
         cfg = checkpoint_train_config(args.policy, args.overrides)
-        env = LeggedEnv(eval_env_config(cfg.env, 1, args.seconds, args.seed, terrain=args.terrain))
+        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain))
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))
     policy = load_policy(args.policy, env)
-    model, data = env.sim.models[0], env.sim.datas[0]
+    k = args.episode
+    model, data = env.sim.models[k], env.sim.datas[k]
     renderer = mujoco.Renderer(model, args.height, args.width)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
@@ -62,8 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     shown_tile: list = [None]
 
     def frame(e: LeggedEnv) -> None:
-        e.sim.sync([0])      # the batch state into env 0's MjData
-        tile = None if e.terrain_stage is None else e.terrain_stage.tiles[0]
+        e.sim.sync([k])      # the batch state into env k's MjData
+        tile = None if e.terrain_stage is None else e.terrain_stage.tiles[k]
         if tile is not shown_tile[0]:   # a new heightfield tile (reset): upload it to the GPU
             mujoco.mjr_uploadHField(model, renderer._mjr_context, e.terrain_stage.hfield_id)
             shown_tile[0] = tile
@@ -74,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     writer.close()
     renderer.close()
     env.close()
-    print(json.dumps({"video": args.video, **result.as_dict()}, indent=2))
+    filmed = {name: values[k] for name, values in result.per_episode.items()}
+    print(json.dumps({"video": args.video, "episode": k, "filmed_episode": filmed, **result.as_dict()}, indent=2))
     return 0
 
 

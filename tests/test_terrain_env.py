@@ -15,7 +15,8 @@ from legged_lbc import REPO_ROOT
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.evaluation import eval_env_config, evaluate
+from legged_lbc.evaluation import eval_env_config, evaluate, evaluate_checkpoint
+from legged_lbc.policy import checkpoint_train_config
 from legged_lbc.randomization import RandomizationConfig
 from legged_lbc.terrain import CurriculumConfig, height_at
 from legged_lbc.terrain_stage import TerrainStage
@@ -338,6 +339,28 @@ def test_play_renders_the_terrain_tile(tmp_path):
     frames = np.stack([f for f in imageio.get_reader(video)])   # list() trips on its len() of inf
     assert frames.shape[0] >= 10 and frames.shape[1:3] == (120, 160)
     assert frames.std() > 10          # not a blank image
+
+
+def test_play_films_one_episode_of_an_evaluation(tmp_path, capsys):
+    """play.py --episodes N --episode K films evaluation episode K: its outcome is that row of evaluate's
+    per-episode record with the same seed (the same rollouts); K outside [0, N) is an error naming the range."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("play", REPO_ROOT / "scripts" / "play.py")
+    play = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(play)
+    policy, terrain = REPO_ROOT / "export/anymal_c/teacher_rough.pt", "hills:amplitude=1.0,roughness=0.03,frequency=0.6"
+    cfg = checkpoint_train_config(policy).env
+    expected = evaluate_checkpoint(policy, cfg, 3, 0.6, 5, terrain=terrain).per_episode
+    assert play.main(["--policy", str(policy), "--terrain", terrain, "--seconds", "0.6", "--seed", "5",
+                      "--episodes", "3", "--episode", "1", "--video", str(tmp_path / "ep1.mp4"),
+                      "--width", "96", "--height", "64"]) == 0
+    filmed = json.loads(capsys.readouterr().out)["filmed_episode"]
+    assert filmed == {name: values[1] for name, values in expected.items()}
+    assert filmed["progress_m"] != expected["progress_m"][0]     # a different episode than the first
+    with pytest.raises(SystemExit):
+        play.main(["--policy", str(policy), "--episodes", "3", "--episode", "3", "--video", "unused.mp4"])
+    assert "--episode must be in [0, --episodes) = [0, 3), got 3" in capsys.readouterr().err
 
 
 def test_play_applies_env_overrides(capsys):
