@@ -44,8 +44,9 @@ SWEEPS = {
 
 
 def run_sweep(policy_path: str, names: list[str], points: int, episodes: int, seconds: float, seed: int,
-              progress: bool = True) -> list[dict]:
-    """Rows {sweep, terrain, param, value, success_rate, fall_rate, mean_progress_m} for every point."""
+              progress: bool = True, nominal: bool = False) -> list[dict]:
+    """Rows {sweep, terrain, param, value, success_rate, fall_rate, mean_progress_m} for every point;
+    `nominal`: without domain randomization (`evaluation.eval_env_config`)."""
     from tqdm import tqdm
 
     from legged_lbc.evaluation import evaluate_checkpoint
@@ -56,7 +57,7 @@ def run_sweep(policy_path: str, names: list[str], points: int, episodes: int, se
     rows = []
     for sweep, value in tqdm(jobs, desc="sweep", unit="point", disable=not progress, dynamic_ncols=True):
         spec = sweep.spec(value)
-        result = evaluate_checkpoint(policy_path, base, episodes, seconds, seed, terrain=spec)
+        result = evaluate_checkpoint(policy_path, base, episodes, seconds, seed, terrain=spec, nominal=nominal)
         rows.append({"sweep": sweep.name, "terrain": spec, "param": sweep.param, "value": value,
                      "success_rate": result.success_rate, "fall_rate": result.fall_rate,
                      "mean_progress_m": result.mean_progress_m})

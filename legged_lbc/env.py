@@ -44,7 +44,8 @@ class LeggedEnv(VecEnv):
         self.terrain_stage = None if cfg.terrain.strip() == "flat" else TerrainStage(
             cfg.terrain, cfg.num_envs, np.random.default_rng([cfg.seed, 2]),
             load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
-            cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt)
+            cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt,
+            nominal_friction=cfg.terrain_nominal_friction)
         self.robot = self._load_robot()
         # Ideal PD is evaluated by MuJoCo itself (position servos, gains scaled per env for motor strength)
         # every physics step; a net in its C callback; the other actuator models in numpy between steps.

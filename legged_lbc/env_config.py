@@ -119,6 +119,8 @@ class EnvConfig:
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     evaluation: bool = False
     """Evaluation layout: unfixed categorical terrain parameters alternate over envs (stairs half up, half down)."""
+    terrain_nominal_friction: bool = False
+    """Every tile's ground friction at its type's mean (nominal-dynamics evaluations); False: drawn per tile."""
 
     def validate(self) -> None:
         if self.num_envs < 1:

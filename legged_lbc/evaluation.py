@@ -6,7 +6,11 @@ the robot does not fall and progresses along the commanded direction by at least
 × the evaluation time (reaching the tile's edge ends its episode early, as a success if far enough).
 A straight command (ωz = 0) there steers ωz back to the start heading, as legged_gym's heading command.
 An optional lateral push (N) is held on the base for 5 s in the middle of the episodes. `EvalResult.per_episode`
-keeps each episode's outcome (fall time, progress, lowest foot friction) for failure analysis."""
+keeps each episode's outcome (fall time, progress, lowest foot friction) for failure analysis.
+
+By default the evaluation keeps the policy's training randomization (friction, mass, motor strength, encoder
+offsets, observation noise; pushes off). `nominal=True` evaluates the nominal robot instead, as legged_gym's and
+Isaac Lab's play configs do: no domain randomization and each terrain tile at its type's mean friction."""
 
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ import torch
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.math3d import yaw_of
+from legged_lbc.randomization import RandomizationConfig
 
 EVAL_RANGES = {"lin_vel_x": [-1.0, 1.0], "lin_vel_y": [-0.5, 0.5], "ang_vel_z": [-1.0, 1.0]}
 COMMAND_PERIOD_S = 5.0
@@ -43,6 +48,8 @@ class EvalResult:
     mean_progress_m: float | None = None
     push_n: float | None = None
     holds_heading: bool | None = None
+    nominal: bool | None = None
+    """True: nominal dynamics (no domain randomization, tiles at their mean friction); None: as trained."""
     slow_rate: float | None = None
     """Terrain: share of episodes without a fall whose progress stayed below the success bar."""
     per_episode: dict[str, list] | None = field(default=None, repr=False)
@@ -60,12 +67,16 @@ class EvalResult:
 
 
 def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
-                    terrain: str | None = None) -> EnvConfig:
+                    terrain: str | None = None, nominal: bool = False) -> EnvConfig:
     """The training env config turned into an evaluation one: one episode per env, no timeouts, no random
-    pushes; `terrain` (flat or a spec `TYPE[:key=value,...]`) replaces the training terrain."""
+    pushes; `terrain` (flat or a spec `TYPE[:key=value,...]`) replaces the training terrain. `nominal`: no
+    domain randomization at all and every terrain tile at its type's mean friction."""
     import copy
 
     cfg = copy.deepcopy(base)
+    if nominal:
+        cfg.randomization = RandomizationConfig()     # everything off
+        cfg.terrain_nominal_friction = True
     if terrain is not None:
         cfg.terrain = terrain
     cfg.evaluation = True
@@ -81,12 +92,12 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
 
 def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, seed: int, terrain: str | None = None,
                         command: tuple[float, float, float] | None = None, push: float = 0.0,
-                        hold_heading: bool = True) -> EvalResult:
+                        hold_heading: bool = True, nominal: bool = False) -> EvalResult:
     """`evaluate` the policy saved at `path` in a fresh evaluation env built from `base` (its training env config,
     with any overrides) by `eval_env_config`; the env is closed afterwards."""
     from legged_lbc.policy import load_policy
 
-    env = LeggedEnv(eval_env_config(base, episodes, seconds, seed, terrain))
+    env = LeggedEnv(eval_env_config(base, episodes, seconds, seed, terrain, nominal))
     try:
         return evaluate(env, load_policy(path, env), seconds, command, push=push, hold_heading=hold_heading)
     finally:
@@ -161,7 +172,8 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     if push:
         env.set_external_force(np.zeros((n, 3)))
     success = ~fell
-    extra: dict = {"push_n": float(push) if push else None}
+    nominal = env.cfg.terrain_nominal_friction and env.cfg.randomization == RandomizationConfig()
+    extra: dict = {"push_n": float(push) if push else None, "nominal": True if nominal else None}
     per_episode: dict[str, list] = {"fall_time_s": [None if np.isnan(t) else float(t) for t in fall_time],
                                     "min_foot_friction": friction.tolist()}
     if terrain:

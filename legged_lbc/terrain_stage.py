@@ -78,9 +78,11 @@ class TerrainStage:
     """Per-env heightfield tiles, their spawn points, edge checks and the curriculum bookkeeping."""
 
     def __init__(self, text: str, num_envs: int, rng: np.random.Generator, curriculum_cfg: CurriculumConfig,
-                 edge_margin: float, evaluation: bool = False, policy_dt: float = 0.02) -> None:
+                 edge_margin: float, evaluation: bool = False, policy_dt: float = 0.02,
+                 nominal_friction: bool = False) -> None:
         self.specs, self.use_curriculum = parse_terrain(text)
         self.n, self.rng, self.edge_margin, self.evaluation = num_envs, rng, edge_margin, evaluation
+        self.nominal_friction = nominal_friction
         k = len(self.specs)
         self.type_of_env = np.arange(num_envs) % k
         self.rank_in_type = np.arange(num_envs) // k
@@ -159,7 +161,8 @@ class TerrainStage:
         for k, i in enumerate(env_ids):  # per-env tile generation and model writes (resets only)
             handle, params = self._params(int(i))
             spec = self.specs[self.type_of_env[i]]
-            hf = self._on_grid(spec.type.generate(np.random.default_rng(self.rng.integers(2**63)), params))
+            tile_rng = np.random.default_rng(self.rng.integers(2**63))
+            hf = self._on_grid(spec.type.generate(tile_rng, params, nominal_friction=self.nominal_friction))
             update_heightfield(models[i], self.hfield_id, hf)
             self.query.set(int(i), hf)
             self.tiles[i] = hf

@@ -32,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=32)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--nominal", action="store_true", help="nominal dynamics (evaluate.py --nominal)")
     parser.add_argument("--json", help="write the rows here")
     parser.add_argument("--plot", help="write a PNG of success vs difficulty here")
     args = parser.parse_args(argv)
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown sweep(s) {unknown}; valid: {list(SWEEPS)}")
     if not Path(args.policy).is_file():
         parser.error(f"--policy {args.policy} does not exist")
-    rows = run_sweep(args.policy, names, args.points, args.episodes, args.seconds, args.seed)
+    rows = run_sweep(args.policy, names, args.points, args.episodes, args.seconds, args.seed, nominal=args.nominal)
     print(markdown_table(rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))

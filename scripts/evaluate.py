@@ -16,11 +16,16 @@ N-newton force on the base for 5 s in the middle of the episodes. On terrain, sl
 that did not fall but progressed too little; --per-episode FILE.csv writes each episode's success, fall time,
 progress and lowest foot friction (which episodes fail, and how).
 
+The episodes keep the policy's training randomization (friction per foot, mass, CoM, motor strength, encoder
+offsets, observation noise; no random pushes). --nominal evaluates the nominal robot instead (legged_gym's and
+Isaac Lab's play setting): no domain randomization, every terrain tile at its type's mean friction.
+
 Examples:
   python scripts/evaluate.py --policy export/anymal_c/teacher_flat.pt --terrain flat --episodes 64 --seconds 10
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain stairs:step_height=0.1,step_width=0.3
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain hills:amplitude=1.0 --push 150
   python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --terrain hills:amplitude=1.0 --per-episode h.csv
+  python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --terrain hills:amplitude=1.0 --nominal
 """
 
 from __future__ import annotations
@@ -51,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--command", help="fixed command vx,vy,wz")
     parser.add_argument("--no-heading-hold", action="store_true",
                         help="on terrain, do not steer a straight command back to the start heading")
+    parser.add_argument("--nominal", action="store_true", help="nominal dynamics: no domain randomization, "
+                        "terrain tiles at their mean friction (default: the training randomization, no pushes)")
     parser.add_argument("--json", help="also write the metrics here")
     parser.add_argument("--per-episode", metavar="CSV", help="also write one row per episode here")
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value")
@@ -64,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {args.terrain!r}")
         command = parse_command(args.command)
         cfg = checkpoint_train_config(args.policy, args.overrides)
-        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain))
+        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain,
+                                        nominal=args.nominal))
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))
     policy = load_policy(args.policy, env)

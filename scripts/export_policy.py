@@ -52,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-seed", type=int, default=123)
     p.add_argument("--terrain", action="append", default=[], metavar="SPEC",
                    help="also evaluate on this terrain (repeatable), e.g. stairs:step_height=0.12,step_width=0.3")
+    p.add_argument("--nominal", action="store_true", help="also evaluate flat and every --terrain with nominal "
+                   "dynamics (evaluate.py --nominal: no domain randomization, tiles at their mean friction)")
     p.add_argument("--note", default="", help="a line of context for the provenance section")
     args = p.parse_args(argv)
 
@@ -64,18 +66,30 @@ def main(argv: list[str] | None = None) -> int:
     save_atomic(shipped, out)
     cfg = checkpoint_train_config(out)
 
-    def evaluate_on(terrain: str):
-        return evaluate_checkpoint(out, cfg.env, args.episodes, args.seconds, args.eval_seed, terrain)
+    def evaluate_on(terrain: str, nominal: bool = False):
+        return evaluate_checkpoint(out, cfg.env, args.episodes, args.seconds, args.eval_seed, terrain,
+                                   nominal=nominal)
+
+    def terrain_line(spec: str, nominal: bool) -> str:
+        r = evaluate_on(spec, nominal)
+        flag = " --nominal" if nominal else ""
+        line = (f"  - `{spec}`: success {r.success_rate:.3f}, falls {r.fall_rate:.3f}, "
+                f"progress {r.mean_progress_m:.2f} m, lin_vel_error {r.mean_lin_vel_error:.3f} "
+                f"(`python scripts/evaluate.py --policy {out} --terrain {spec} --episodes "
+                f"{args.episodes} --seconds {args.seconds:g} --seed {args.eval_seed}{flag}`)")
+        print(line)
+        return line
 
     result = evaluate_on("flat")
-    terrain_lines = []
-    for spec in args.terrain:
-        r = evaluate_on(spec)
-        terrain_lines.append(f"  - `{spec}`: success {r.success_rate:.3f}, falls {r.fall_rate:.3f}, "
-                             f"progress {r.mean_progress_m:.2f} m, lin_vel_error {r.mean_lin_vel_error:.3f} "
-                             f"(`python scripts/evaluate.py --policy {out} --terrain {spec} --episodes "
-                             f"{args.episodes} --seconds {args.seconds:g} --seed {args.eval_seed}`)")
-        print(terrain_lines[-1])
+    terrain_lines = [terrain_line(spec, False) for spec in args.terrain]
+    nominal_lines = []
+    if args.nominal:
+        flat = evaluate_on("flat", nominal=True)
+        nominal_lines = [f"  - flat: {json.dumps(flat.as_dict())}; walking criterion "
+                         f"{'met' if flat.walks() else 'NOT met'} (`python scripts/evaluate.py --policy {out} "
+                         f"--terrain flat --episodes {args.episodes} --seconds {args.seconds:g} --seed "
+                         f"{args.eval_seed} --nominal`)"]
+        nominal_lines += [terrain_line(spec, True) for spec in args.terrain]
     import os
 
     threads = os.cpu_count()
@@ -95,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     if terrain_lines:
         section += "- Terrain evaluations (0.6 m/s forward; success = no fall and progress >= half of speed x time):\n"
         section += "\n".join(terrain_lines) + "\n"
+    if nominal_lines:
+        section += ("- Nominal dynamics (`--nominal`: no domain randomization, every tile at its type's mean "
+                    "friction, 0.7; the evaluations above keep the training randomization):\n")
+        section += "\n".join(nominal_lines) + "\n"
     if args.note:
         section += f"- Note: {args.note}\n"
     prov = out.parent / "PROVENANCE.md"

@@ -43,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
                         "--episodes with the same --seed does (the same rollouts), and film one of them")
     parser.add_argument("--episode", type=int, default=0, help="which of the --episodes to film (0-based, the "
                         "row of evaluate.py --per-episode)")
+    parser.add_argument("--nominal", action="store_true", help="nominal dynamics (as evaluate.py --nominal)")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value (as in evaluate.py)")
@@ -55,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         if not 0 <= args.episode < args.episodes:
             raise ConfigError(f"--episode must be in [0, --episodes) = [0, {args.episodes}), got {args.episode}")
         cfg = checkpoint_train_config(args.policy, args.overrides)
-        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain))
+        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain,
+                                        nominal=args.nominal))
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))
     policy = load_policy(args.policy, env)

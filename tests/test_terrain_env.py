@@ -279,6 +279,31 @@ def test_evaluation_on_stairs_reports_success_rate():
     env.close()
 
 
+def test_nominal_evaluation_turns_the_randomization_off():
+    """nominal=True: the same tiles as the randomized evaluation, each at its type's mean friction (0.7 on hills,
+    0.3 on slippery hills) on every foot, the nominal base mass, no observation noise; the result says so."""
+    rough = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_rough.yaml").env
+    rough.num_threads = 1
+    for spec, mean in (("hills:amplitude=1.0", 0.7), ("slippery_hills:amplitude=1.0", 0.3)):
+        envs = {}
+        for nominal in (False, True):
+            envs[nominal] = env = LeggedEnv(eval_env_config(rough, 6, 0.2, 3, terrain=spec, nominal=nominal))
+            res = evaluate(env, lambda obs, e=env: _zero(e), 0.2)
+            assert res.as_dict().get("nominal") is (True if nominal else None)
+        randomized, nominal = envs[False], envs[True]
+        for a, b in zip(randomized.terrain_stage.tiles, nominal.terrain_stage.tiles):
+            assert np.array_equal(a.heights, b.heights)        # friction is drawn after the heights
+        assert np.allclose(nominal.friction, mean) and not np.allclose(randomized.friction, mean)
+        assert np.std(randomized.friction) > 0.05
+        base = nominal.robot.model.body(nominal.robot.cfg.base_body).id
+        masses = {k: [m.body_mass[base] for m in e.sim.models] for k, e in envs.items()}
+        assert np.allclose(masses[True], nominal.robot.model.body_mass[base])
+        assert not np.allclose(masses[False], nominal.robot.model.body_mass[base])
+        assert not nominal.cfg.randomization.observation_noise.enabled
+        for env in envs.values():
+            env.close()
+
+
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
     """A untrained teacher checkpoint of the flat config (what the CLI loads)."""
@@ -307,6 +332,12 @@ def test_evaluate_cli_on_stairs(tiny_checkpoint, tmp_path, capsys):
     assert set(d) >= {"success_rate", "fall_rate", "mean_progress_m", "terrain", "slow_rate"}
     lines = rows.read_text().splitlines()
     assert lines[0] == "episode,success,fall_time_s,progress_m,min_foot_friction" and len(lines) == 3
+    assert "nominal" not in d
+    assert _evaluate_cli().main(["--policy", str(tiny_checkpoint), "--terrain", "stairs:step_height=0.1,step_width=0.3",
+                                 "--episodes", "2", "--seconds", "0.5", "--json", str(out), "--per-episode", str(rows),
+                                 "--nominal", "env.num_threads=1"]) == 0
+    assert json.loads(out.read_text())["nominal"] is True
+    assert [float(r.split(",")[-1]) for r in rows.read_text().splitlines()[1:]] == [0.7, 0.7]   # the tiles' mean
 
 
 @pytest.mark.parametrize("terrain, message", [

@@ -126,12 +126,17 @@ class TerrainType:
             raise ConfigError(f"terrain '{self.name}' parameter '{name}'={value:g} is outside its range [{lo:g}, {hi:g}]")
         return value
 
-    def generate(self, rng: np.random.Generator, params: dict[str, Any] | None = None) -> Heightfield:
-        """Generate a tile with the defaults updated by `params` (validated)."""
+    def generate(self, rng: np.random.Generator, params: dict[str, Any] | None = None,
+                 nominal_friction: bool = False) -> Heightfield:
+        """Generate a tile with the defaults updated by `params` (validated). `nominal_friction`: the tile's
+        friction is its distribution's mean (std 0; the same heights, as friction is drawn after them)."""
         full = self.defaults()
         for k, v in (params or {}).items():
             full[k] = self.check_value(k, v)
-        return self.generator(rng, **full, **self.options)
+        options = self.options
+        if nominal_friction:
+            options = {**options, "friction": {**(options.get("friction") or {}), "std": 0.0}}
+        return self.generator(rng, **full, **options)
 
 
 def available_terrains(terrain_dir: str | Path | None = None) -> list[str]:
