@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         section += "\n".join(terrain_lines) + "\n"
     if nominal_lines:
         section += ("- Nominal dynamics (`--nominal`: no domain randomization, every tile at its type's mean "
-                    "friction, 0.7; the evaluations above keep the training randomization):\n")
+                    "friction, 0.7, flat at the model's; the evaluations above keep the training randomization):\n")
         section += "\n".join(nominal_lines) + "\n"
     if args.note:
         section += f"- Note: {args.note}\n"
