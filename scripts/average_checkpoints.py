@@ -8,7 +8,7 @@ like any checkpoint and ship it with scripts/export_policy.py.
 
 `--greedy-terrain` makes a greedy soup instead: the first checkpoint is the start, and each next one is kept only
 if the average with it raises the mean success rate over the given terrain evaluations (0.6 m/s forward, as
-scripts/evaluate.py; use a seed other than the one you report on).
+scripts/evaluate.py; use a seed other than the one you report on; --greedy-nominal scores with evaluate.py --nominal).
 
 Examples:
   python scripts/average_checkpoints.py runs/a/model_2800.pt runs/b/model_1675.pt --out runs/b/soup.pt
@@ -26,14 +26,14 @@ from pathlib import Path
 from legged_lbc.checkpoint import CheckpointError, average_checkpoints, greedy_soup, save_atomic
 
 
-def _success_score(terrains: list[str], episodes: int, seconds: float, seed: int):
+def _success_score(terrains: list[str], episodes: int, seconds: float, seed: int, nominal: bool = False):
     from legged_lbc.evaluation import evaluate_checkpoint
     from legged_lbc.policy import checkpoint_train_config
 
     def score(path: Path) -> float:
         env_cfg = checkpoint_train_config(str(path)).env
-        rates = [evaluate_checkpoint(str(path), env_cfg, episodes, seconds, seed, terrain=t).success_rate
-                 for t in terrains]
+        rates = [evaluate_checkpoint(str(path), env_cfg, episodes, seconds, seed, terrain=t,
+                                     nominal=nominal).success_rate for t in terrains]
         return sum(rates) / len(rates)
     return score
 
@@ -47,11 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--greedy-episodes", type=int, default=96, help="episodes per greedy evaluation")
     parser.add_argument("--greedy-seconds", type=float, default=10.0, help="seconds per greedy evaluation episode")
     parser.add_argument("--greedy-seed", type=int, default=7, help="seed of the greedy evaluations")
+    parser.add_argument("--greedy-nominal", action="store_true",
+                        help="score with nominal dynamics (evaluate.py --nominal) instead of the training randomization")
     args = parser.parse_args(argv)
     paths = args.checkpoints
     try:
         if args.greedy_terrain:
-            score = _success_score(args.greedy_terrain, args.greedy_episodes, args.greedy_seconds, args.greedy_seed)
+            score = _success_score(args.greedy_terrain, args.greedy_episodes, args.greedy_seconds, args.greedy_seed,
+                                   args.greedy_nominal)
             paths, best = greedy_soup(paths, score, on_step=lambda p, s, k: print(
                 f"{'keep' if k else 'skip'} {p}: score {s:.3f}", flush=True))
             print(f"greedy soup of {len(paths)}: score {best:.3f}")
