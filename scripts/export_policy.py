@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
 - Robot {cfg.env.robot}, {cfg.env.num_envs} envs, actuator `{cfg.env.actuator.type}`, actions `{cfg.env.actions.type}`
 - File size: {out.stat().st_size / 1e6:.2f} MB (actor + critic weights, no optimizer state)
 - Evaluation (`{eval_cmd}`): {json.dumps(metrics)}
-- Walking criterion (mean_lin_vel_error < 0.15, mean_yaw_rate_error < 0.25, fall_rate < 0.02): {'met' if result.walks() else 'NOT met'}
+- Walking criterion (mean_lin_vel_error < 0.15, mean_yaw_rate_error < 0.25, fall_rate < 0.02) with the training randomization: {'met' if result.walks() else 'NOT met'}
 """
     if terrain_lines:
         section += "- Terrain evaluations (0.6 m/s forward; success = no fall and progress >= half of speed x time):\n"

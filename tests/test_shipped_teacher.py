@@ -25,14 +25,27 @@ ROUGH_TEACHER = REPO_ROOT / "export" / "anymal_c" / "teacher_rough.pt"
 @pytest.mark.parametrize("terrain, min_success, min_progress", [
     ("steps:width=0.3,height=0.10", 0.8, 3.0),                           # measured 16/16 (32 episodes, seed 123: 1.00)
     ("stairs:step_height=0.10,step_width=0.3,direction=up", 0.8, 3.0),   # measured 16/16 (seed 123: 1.00)
-    ("stairs:step_height=0.12,step_width=0.3,direction=up", 0.8, 3.0),   # measured 16/16 (seed 123: 0.97)
+    ("stairs:step_height=0.12,step_width=0.3,direction=up", 0.8, 3.0),   # measured 16/16 (seed 123: 1.00)
     ("stairs:step_height=0.12,step_width=0.3,direction=down", 0.8, 3.0),  # measured 16/16 (seed 123: 1.00)
-    ("hills:amplitude=1.0,roughness=0.03,frequency=0.6", 0.6, 2.5),      # measured 12/16, 3.13 m (seed 123: 0.69)
+    ("hills:amplitude=1.0,roughness=0.03,frequency=0.6", 0.6, 2.5),      # measured 11/16, 3.07 m (seed 123: 0.78)
 ], ids=["steps_10cm", "stairs_up_10cm", "stairs_up_12cm", "stairs_down_12cm", "hills_1m"])
 def test_shipped_rough_teacher_crosses(terrain, min_success, min_progress):
-    """The rough teacher (trained through the SEA-fitted actuator net) at 0.6 m/s forward, 16 episodes × 10 s."""
+    """The rough teacher (trained through the SEA-fitted actuator net) at 0.6 m/s forward, 16 episodes × 10 s,
+    with its training randomization (friction per foot N(0.7, 0.2), mass, motor strength, noise)."""
     cfg = checkpoint_train_config(ROUGH_TEACHER)
     assert cfg.env.actuator.type == "net"
     result = evaluate_checkpoint(ROUGH_TEACHER, cfg.env, 16, 10.0, seed=5, terrain=terrain)
     assert result.success_rate >= min_success
     assert result.mean_progress_m > min_progress
+
+
+def test_shipped_rough_teacher_nominal_hills_and_flat():
+    """Nominal dynamics (no randomization, friction 0.7 on the tiles): 1 m hills at 0.6 m/s (measured 16/16,
+    3.74 m; 32 episodes, seed 123: 0.97), and on flat ground the flat teacher's walking criterion (measured lin err
+    0.115 m/s, yaw err 0.086 rad/s, no falls)."""
+    cfg = checkpoint_train_config(ROUGH_TEACHER).env
+    hills = evaluate_checkpoint(ROUGH_TEACHER, cfg, 16, 10.0, seed=5,
+                                terrain="hills:amplitude=1.0,roughness=0.03,frequency=0.6", nominal=True)
+    assert hills.nominal and hills.success_rate >= 0.8 and hills.mean_progress_m > 3.0
+    flat = evaluate_checkpoint(ROUGH_TEACHER, cfg, 16, 10.0, seed=5, terrain="flat", nominal=True)
+    assert flat.walks(), flat.as_dict()
