@@ -8,13 +8,16 @@ like any checkpoint and ship it with scripts/export_policy.py.
 
 `--greedy-terrain` makes a greedy soup instead: the first checkpoint is the start, and each next one is kept only
 if the average with it raises the mean success rate over the given terrain evaluations (0.6 m/s forward, as
-scripts/evaluate.py; use a seed other than the one you report on; --greedy-nominal scores with evaluate.py --nominal).
+scripts/evaluate.py; `flat` is random commands; use a seed other than the one you report on). --greedy-nominal-terrain
+adds evaluations with nominal dynamics (evaluate.py --nominal) to the score.
 
 Examples:
   python scripts/average_checkpoints.py runs/a/model_2800.pt runs/b/model_1675.pt --out runs/b/soup.pt
   python scripts/average_checkpoints.py export/anymal_c/teacher_rough.pt runs/b/model_{4625,4500,4375}.pt \
       --greedy-terrain hills:amplitude=1.0,roughness=0.03,frequency=0.6 \
       --greedy-terrain stairs:step_height=0.12,step_width=0.3,direction=up --greedy-episodes 96 --out soup.pt
+  python scripts/average_checkpoints.py BASE CANDIDATES... --greedy-nominal-terrain hills:amplitude=1.0 \
+      --greedy-terrain hills:amplitude=1.0 --greedy-terrain flat --out soup.pt
 """
 
 from __future__ import annotations
@@ -26,14 +29,17 @@ from pathlib import Path
 from legged_lbc.checkpoint import CheckpointError, average_checkpoints, greedy_soup, save_atomic
 
 
-def _success_score(terrains: list[str], episodes: int, seconds: float, seed: int, nominal: bool = False):
+def _success_score(jobs: list[tuple[str, bool]], episodes: int, seconds: float, seed: int):
+    """Mean success over the (terrain, nominal) evaluations."""
     from legged_lbc.evaluation import evaluate_checkpoint
     from legged_lbc.policy import checkpoint_train_config
 
     def score(path: Path) -> float:
         env_cfg = checkpoint_train_config(str(path)).env
         rates = [evaluate_checkpoint(str(path), env_cfg, episodes, seconds, seed, terrain=t,
-                                     nominal=nominal).success_rate for t in terrains]
+                                     nominal=nominal).success_rate for t, nominal in jobs]
+        print(f"  {path}: " + ", ".join(f"{t}{' (nominal)' if n else ''} {r:.3f}" for (t, n), r in zip(jobs, rates)),
+              flush=True)
         return sum(rates) / len(rates)
     return score
 
@@ -47,14 +53,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--greedy-episodes", type=int, default=96, help="episodes per greedy evaluation")
     parser.add_argument("--greedy-seconds", type=float, default=10.0, help="seconds per greedy evaluation episode")
     parser.add_argument("--greedy-seed", type=int, default=7, help="seed of the greedy evaluations")
-    parser.add_argument("--greedy-nominal", action="store_true",
-                        help="score with nominal dynamics (evaluate.py --nominal) instead of the training randomization")
+    parser.add_argument("--greedy-nominal-terrain", action="append", default=[], metavar="SPEC",
+                        help="as --greedy-terrain, evaluated with nominal dynamics (evaluate.py --nominal)")
     args = parser.parse_args(argv)
     paths = args.checkpoints
     try:
-        if args.greedy_terrain:
-            score = _success_score(args.greedy_terrain, args.greedy_episodes, args.greedy_seconds, args.greedy_seed,
-                                   args.greedy_nominal)
+        jobs = [(t, False) for t in args.greedy_terrain] + [(t, True) for t in args.greedy_nominal_terrain]
+        if jobs:
+            score = _success_score(jobs, args.greedy_episodes, args.greedy_seconds, args.greedy_seed)
             paths, best = greedy_soup(paths, score, on_step=lambda p, s, k: print(
                 f"{'keep' if k else 'skip'} {p}: score {s:.3f}", flush=True))
             print(f"greedy soup of {len(paths)}: score {best:.3f}")
