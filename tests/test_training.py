@@ -185,3 +185,24 @@ def test_greedy_soup_keeps_only_checkpoints_that_raise_the_score(tmp_path):
     kept, best = greedy_soup(paths, score, on_step=lambda p, s, k: seen.append((p, k)))
     assert kept == [str(paths[0]), str(paths[1])] and best == pytest.approx(0.0)
     assert [k for _, k in seen] == [True, False, False]
+
+
+def test_greedy_score_mixes_randomized_and_nominal_evaluations(monkeypatch, capsys):
+    """average_checkpoints.py's greedy score: the mean success over --greedy-terrain (training randomization) and
+    --greedy-nominal-terrain (nominal dynamics) evaluations, each run with its own setting."""
+    import types
+
+    import legged_lbc.evaluation as evaluation
+    sys.path.insert(0, str(REPO_ROOT / "scripts"))
+    import average_checkpoints as script
+
+    calls = []
+
+    def fake(path, cfg, episodes, seconds, seed, terrain=None, nominal=False):
+        calls.append((terrain, nominal, episodes, seed))
+        return types.SimpleNamespace(success_rate=0.9 if nominal else 0.5)
+    monkeypatch.setattr(evaluation, "evaluate_checkpoint", fake)
+    score = script._success_score([("hills", False), ("flat", False), ("hills", True)], 8, 1.0, 7)
+    assert score(REPO_ROOT / "export/anymal_c/teacher_rough.pt") == pytest.approx((0.5 + 0.5 + 0.9) / 3)
+    assert calls == [("hills", False, 8, 7), ("flat", False, 8, 7), ("hills", True, 8, 7)]
+    assert "hills (nominal) 0.900" in capsys.readouterr().out
