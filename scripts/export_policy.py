@@ -70,13 +70,16 @@ def main(argv: list[str] | None = None) -> int:
         return evaluate_checkpoint(out, cfg.env, args.episodes, args.seconds, args.eval_seed, terrain,
                                    nominal=nominal)
 
+    def reproduce(terrain: str, nominal: bool = False) -> str:
+        """The evaluate.py command that measures the same."""
+        return (f"python scripts/evaluate.py --policy {out} --terrain {terrain} --episodes {args.episodes} "
+                f"--seconds {args.seconds:g} --seed {args.eval_seed}" + (" --nominal" if nominal else ""))
+
     def terrain_line(spec: str, nominal: bool) -> str:
         r = evaluate_on(spec, nominal)
-        flag = " --nominal" if nominal else ""
         line = (f"  - `{spec}`: success {r.success_rate:.3f}, falls {r.fall_rate:.3f}, "
                 f"progress {r.mean_progress_m:.2f} m, lin_vel_error {r.mean_lin_vel_error:.3f} "
-                f"(`python scripts/evaluate.py --policy {out} --terrain {spec} --episodes "
-                f"{args.episodes} --seconds {args.seconds:g} --seed {args.eval_seed}{flag}`)")
+                f"(`{reproduce(spec, nominal)}`)")
         print(line)
         return line
 
@@ -86,16 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.nominal:
         flat = evaluate_on("flat", nominal=True)
         nominal_lines = [f"  - flat: {json.dumps(flat.as_dict())}; walking criterion "
-                         f"{'met' if flat.walks() else 'NOT met'} (`python scripts/evaluate.py --policy {out} "
-                         f"--terrain flat --episodes {args.episodes} --seconds {args.seconds:g} --seed "
-                         f"{args.eval_seed} --nominal`)"]
+                         f"{'met' if flat.walks() else 'NOT met'} (`{reproduce('flat', True)}`)"]
         nominal_lines += [terrain_line(spec, True) for spec in args.terrain]
     import os
 
     threads = os.cpu_count()
     metrics = result.as_dict()
-    eval_cmd = (f"python scripts/evaluate.py --policy {out} --terrain flat --episodes {args.episodes} "
-                f"--seconds {args.seconds:g} --seed {args.eval_seed}")
+    eval_cmd = reproduce("flat")
     section = f"""## {out.name}
 
 - Trained by: `{args.command_line}`
