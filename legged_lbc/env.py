@@ -1,11 +1,13 @@
 """The locomotion environment: rsl_rl's `VecEnv` over N MuJoCo quadrupeds stepped in threads.
 
-One step, top to bottom:
+One step, top to bottom (docs/design.md §1):
     command → policy action → FTG + IK → joint targets → pushes → actuator (every physics step; motor
     strength) → MuJoCo (threads) → robot state → terrain queries → observations (encoder bias, noise),
     rewards, terminations (tile edge = time-out) → curriculum statistics → resets (new tile, randomized
     episode parameters) → extras.
-Terrain lives in `terrain_stage.py` (flat = a plane, untouched), randomization in `randomization.py`.
+Each stage is one object: terrain (`mdp/terrain_stage.py`; flat ground is a stage that does nothing),
+actions (`mdp/actions.py`), actuator (`actuators/stage.py`), randomization (`mdp/randomization.py`),
+observations (`mdp/observations.py`, laid out by `mdp/observation_terms.py`), rewards, terminations.
 """
 
 from __future__ import annotations
@@ -17,21 +19,20 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from legged_lbc.actions import ActionStage
-from legged_lbc.actuators import make_actuator
-from legged_lbc.actuators.native_net import NativeNetActuator, install_callback
-from legged_lbc.commands import CommandSampler
+from legged_lbc.actuators.stage import ActuatorStage
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.math3d import yaw_of, yaw_quat
-from legged_lbc.observations import ObservationBuilder
-from legged_lbc.randomization import Randomizer, noise_vector
-from legged_lbc.rewards import RewardContext, RewardTerms
-from legged_lbc.robot import set_native_pd, Robot, build_spec, load_robot, load_robot_config
-from legged_lbc.sim import BatchedSim, StepCallback
-from legged_lbc.state import RobotState
+from legged_lbc.mdp.actions import ActionStage
+from legged_lbc.mdp.commands import CommandSampler, tracking_errors
+from legged_lbc.mdp.observation_terms import ObservationLayout
+from legged_lbc.mdp.observations import ObservationBuilder
+from legged_lbc.mdp.randomization import Randomizer
+from legged_lbc.mdp.rewards import RewardContext, RewardTerms
+from legged_lbc.mdp.terminations import terminated as fell
+from legged_lbc.mdp.terrain_stage import make_terrain_stage
+from legged_lbc.sim.batched import BatchedSim
+from legged_lbc.sim.math3d import yaw_of, yaw_quat
+from legged_lbc.sim.state import RobotState
 from legged_lbc.terrain import load_curriculum_config
-from legged_lbc.terrain_flat import FlatTerrain
-from legged_lbc.terrain_stage import TerrainStage
 
 
 class LeggedEnv(VecEnv):
@@ -39,51 +40,42 @@ class LeggedEnv(VecEnv):
 
     def __init__(self, cfg: EnvConfig, device: str = "cpu") -> None:
         self.cfg, self.device = cfg, device
-        self.num_envs = cfg.num_envs
+        self.num_envs = n = cfg.num_envs
         self.rng = np.random.default_rng(cfg.seed)
-        self.terrain_stage = None if cfg.terrain.strip() == "flat" else TerrainStage(
-            cfg.terrain, cfg.num_envs, np.random.default_rng([cfg.seed, 2]),
+        self.terrain_stage = make_terrain_stage(
+            cfg.terrain, n, np.random.default_rng([cfg.seed, 2]),
             load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
             cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt,
             nominal_friction=cfg.terrain_nominal_friction)
-        self.robot = self._load_robot()
-        # Ideal PD is evaluated by MuJoCo itself (position servos, gains scaled per env for motor strength)
-        # every physics step; a net in its C callback; the other actuator models in numpy between steps.
-        self.native_pd = cfg.actuator.type == "pd" and cfg.actuator.native
-        if self.native_pd:
-            r = self.robot
-            set_native_pd(r.model, r.ctrl_idx, np.full(12, r.cfg.kp), np.full(12, r.cfg.kd), r.effort_limit)
-        separate = self.terrain_stage is not None or cfg.randomization.needs_models
-        self.sim = BatchedSim(self.robot.model, cfg.num_envs, cfg.num_threads or None, separate_models=separate)
+        self.robot = self.terrain_stage.build_robot(cfg.robot, cfg.sim)
+        self.actuator = ActuatorStage(cfg.actuator, self.robot, n, strength=cfg.randomization.motor_strength != [1.0, 1.0])
+        separate = self.terrain_stage.heightfield or cfg.randomization.needs_models
+        self.sim = BatchedSim(self.robot.model, n, cfg.num_threads or None, separate_models=separate)
         # The policy runs between env steps (training rollouts, evaluation, play, benchmarks): torch's OpenMP
         # workers spin after each forward pass and took the cores from the physics threads (measured, 256 envs,
         # 2 cores: rollout 3.7 ms per step slower with 2 torch threads than with 1). The training runner gives
-        # torch all cores for the PPO update only (training.TeacherRunner).
+        # torch all cores for the PPO update only (learning/training.py).
         torch.set_num_threads(1)
         self.dt = cfg.policy_dt
         self.max_episode_length = int(round(cfg.episode_length_s / self.dt))
-        self.terrain = FlatTerrain() if self.terrain_stage is None else self.terrain_stage.query
-        self.randomizer = Randomizer(cfg.randomization, cfg.num_envs, np.random.default_rng([cfg.seed, 1]),
+        self.terrain = self.terrain_stage.query
+        self.randomizer = Randomizer(cfg.randomization, n, np.random.default_rng([cfg.seed, 1]),
                                      self.robot.model, self.robot.cfg.base_body, cfg.sim.foot_friction,
-                                     per_env_friction=self.terrain_stage is not None)
-        self.actions_stage = ActionStage(cfg.actions, self.robot, cfg.num_envs, self.dt)
+                                     per_env_friction=self.terrain_stage.heightfield)
+        self.actions_stage = ActionStage.from_robot(cfg.actions, self.robot, n, self.dt)
         self.num_actions = self.actions_stage.num_actions
-        n = cfg.num_envs
-        kp = np.full(12, self.robot.cfg.kp)
-        kd = np.full(12, self.robot.cfg.kd)
-        self.actuator = make_actuator(cfg.actuator, n, 12, cfg.sim.timestep, kp, kd, self.robot.effort_limit)
-        if isinstance(self.actuator, NativeNetActuator):
-            self._attach_step_callback()
+        self.actuator.attach(self.sim)
         self.commands = CommandSampler(cfg.commands, n, self.dt, self.rng)
-        if self.terrain_stage is not None and self.terrain_stage.directional.any():
+        if self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
-        self.obs_builder = ObservationBuilder(n, self.robot.default_joint_pos)
+        self.obs_layout = ObservationLayout.build(self.robot.num_joints, self.robot.num_feet, self.num_actions)
+        self.obs_builder = ObservationBuilder(n, self.robot.default_joint_pos, self.obs_layout)
         self.rewards = RewardTerms(cfg.rewards, self.dt)
-        self.joint_targets = np.broadcast_to(self.robot.default_joint_pos, (n, 12)).copy()
+        self.joint_targets = np.broadcast_to(self.robot.default_joint_pos, (n, self.robot.num_joints)).copy()
         self.actions = np.zeros((n, self.num_actions))
         self.last_actions = np.zeros_like(self.actions)
         self.last_last_actions = np.zeros_like(self.actions)
-        self.friction = self.randomizer.friction              # (N, 4), shown in the privileged group
+        self.friction = self.randomizer.friction              # (N, feet), shown in the privileged group
         self.external_force = self.randomizer.external_force  # (N, 3)
         self.episode_length_buf = torch.zeros(n, dtype=torch.long)
         self._ep_len = np.zeros(n, dtype=np.int64)
@@ -91,42 +83,39 @@ class LeggedEnv(VecEnv):
         self._ep_lin_err = np.zeros(n)
         self._ep_yaw_err = np.zeros(n)
         self.diverged_total = 0
-        self._foot_offset = self._foot_clearance_offset()
+        noise = cfg.randomization.observation_noise
+        self._noise_amp = self.obs_layout.noise_amplitude("policy", noise.scales) if noise.enabled else None
         self.reset_envs(np.arange(n))
-        self._noise_amp = self._policy_noise_amplitude()
         self._obs = self._observe()
 
     # ------------------------------------------------------------------ VecEnv API
     def get_observations(self) -> TensorDict:
         return self._obs
 
+    def observation_layout(self) -> ObservationLayout:
+        """The observation groups' terms (names, sizes, scales, noise, clips), in order."""
+        return self.obs_layout
+
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self.last_last_actions, self.last_actions = self.last_actions, self.actions
-        self.actions = np.clip(actions.detach().cpu().numpy().astype(np.float64), -self.cfg.actions.clip,
-                               self.cfg.actions.clip)
+        self.actions = self.actions_stage.clip(actions.detach().cpu().numpy().astype(np.float64))
         self.joint_targets = self.actions_stage.joint_targets(self.actions, self.state.base_quat,
                                                               self.commands.commands)
         self.randomizer.step_pushes(self.dt, self.sim)
-        if self.native_pd or self.sim.callback is not None:   # MuJoCo evaluates the actuator
-            targets = np.empty_like(self.joint_targets)
-            targets[:, self.robot.ctrl_idx] = self.joint_targets
-            self.sim.step_native(targets, self.cfg.decimation)
-        else:
-            self.sim.step(self._torque, self.cfg.decimation)
+        self.actuator.step(self.joint_targets, self.cfg.decimation)
         self._read_state()
         self.obs_builder.update_history(self._measured_q(), self.state.qd, self.joint_targets)
         self._ep_len += 1
-        self._track_errors()
+        lin_err, yaw_err = tracking_errors(self.state.lin_vel_b, self.state.ang_vel_b, self.commands.commands)
+        self._ep_lin_err += lin_err
+        self._ep_yaw_err += yaw_err
         yaw = yaw_of(self.state.base_rot)
-        if self.terrain_stage is not None:
-            self.terrain_stage.track(self.state.lin_vel_w, self.commands.drawn, yaw)
+        self.terrain_stage.track(self.state.lin_vel_w, self.commands.drawn, yaw)
         self.commands.step(yaw)
 
         diverged = self.sim.diverged.copy()
-        terminated = self._terminations() | diverged
-        time_out = self._ep_len >= self.max_episode_length
-        if self.terrain_stage is not None:
-            time_out |= self.terrain_stage.off_tile(self.state.base_pos[:, :2])
+        terminated = fell(self.state, self.cfg.terminations) | diverged
+        time_out = (self._ep_len >= self.max_episode_length) | self.terrain_stage.off_tile(self.state.base_pos[:, :2])
         reward, terms = self.rewards.compute(self._reward_context(terminated))
         for k, v in terms.items():
             self._ep_sums[k] += v
@@ -135,9 +124,8 @@ class LeggedEnv(VecEnv):
         done_ids = np.flatnonzero(done)
         if done_ids.size:
             extras["log"] = self._episode_log(done_ids, terminated)
-            if self.terrain_stage is not None:
-                self.terrain_stage.end_episodes(done_ids, terminated)
-                extras["log"].update(self.terrain_stage.log())
+            self.terrain_stage.end_episodes(done_ids, terminated)
+            extras["log"].update(self.terrain_stage.log())
             self.diverged_total += int(diverged.sum())
             self.reset_envs(done_ids)
         extras["log"]["/sim/diverged_total"] = float(self.diverged_total)
@@ -147,28 +135,6 @@ class LeggedEnv(VecEnv):
         return self._obs, torch.from_numpy(reward.astype(np.float32)), torch.from_numpy(done), extras
 
     # ------------------------------------------------------------------ stages
-    def _torque(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-        tau = self.actuator.compute_torque(self.joint_targets, qpos[:, self.robot.qpos_idx],
-                                           qvel[:, self.robot.qvel_idx])
-        if self.randomizer.motor_scale is not None:
-            tau = tau * self.randomizer.motor_scale
-        ctrl = np.empty_like(tau)
-        ctrl[:, self.robot.ctrl_idx] = tau
-        return ctrl
-
-    def _attach_step_callback(self) -> None:
-        """Let the physics threads evaluate the actuator net in each physics step (its C callback)."""
-        r, act = self.robot, self.actuator
-        install_callback()
-        act.bind(r.qpos_idx, r.qvel_idx, r.ctrl_idx)
-        applied = np.zeros((self.num_envs, act.max_substeps, r.model.nu))
-
-        def applied_ctrl(nstep: int) -> np.ndarray:
-            applied[:, :nstep, r.ctrl_idx] = act.applied(nstep)
-            return applied[:, :nstep]
-
-        self.sim.set_callback(StepCallback(act.userdata_rows(), act.begin_step, applied_ctrl))
-
     def _read_state(self) -> None:
         """Robot state, foot positions (kinematic model + base pose) and terrain scan, once per step."""
         self.state = RobotState.from_sim(self.sim, self.robot)
@@ -180,15 +146,6 @@ class LeggedEnv(VecEnv):
         """Joint positions as the encoders report them (with the episode's bias, if randomized)."""
         off = self.randomizer.q_offset
         return self.state.q if off is None else self.state.q + off
-
-    def _policy_noise_amplitude(self) -> np.ndarray | None:
-        noise = self.cfg.randomization.observation_noise
-        if not noise.enabled:
-            return None
-        ftg = self.actions_stage.ftg
-        terms = self.obs_builder.policy_terms(self.state, self.commands.commands, ftg.phase_features(),
-                                              ftg.frequencies(), self.actions)
-        return noise_vector([(name, a.shape[1]) for name, a in terms], noise.scales)
 
     def _observe(self) -> TensorDict:
         state = self.state
@@ -203,29 +160,15 @@ class LeggedEnv(VecEnv):
             self.friction, self.external_force, policy_noise=noise)
         return TensorDict({k: torch.from_numpy(v) for k, v in obs.items()}, batch_size=[self.num_envs])
 
-    def _terminations(self) -> np.ndarray:
-        t = self.cfg.terminations
-        tilted = self.state.gravity_b[:, 2] > -np.cos(t.max_tilt_rad)
-        out = tilted.copy()
-        if t.base_contact:
-            out |= self.state.base_contact
-        if t.thigh_contact:
-            out |= self.state.thigh_contact.any(axis=1)
-        return out
-
     def _reward_context(self, terminated: np.ndarray) -> RewardContext:
-        clearance = self.foot_scan.reshape(-1, 4, self.foot_scan.shape[1] // 4).min(axis=2)  # above highest point
+        feet = self.robot.num_feet
+        clearance = self.foot_scan.reshape(-1, feet, self.foot_scan.shape[1] // feet).min(axis=2)  # above the highest point
         swing = self.actions_stage.ftg.phase >= np.pi
         return RewardContext(
             state=self.state, commands=self.commands.commands, actions=self.actions,
             last_actions=self.last_actions, last_last_actions=self.last_last_actions,
             foot_clearance=clearance, swing=swing, command_is_zero=self.commands.is_zero,
             terminated=terminated, default_q=self.robot.default_joint_pos, cfg=self.cfg.rewards)
-
-    def _track_errors(self) -> None:
-        cmd = self.commands.commands
-        self._ep_lin_err += np.linalg.norm(self.state.lin_vel_b[:, :2] - cmd[:, :2], axis=1)
-        self._ep_yaw_err += np.abs(self.state.ang_vel_b[:, 2] - cmd[:, 2])
 
     def _episode_log(self, ids: np.ndarray, terminated: np.ndarray) -> dict[str, float]:
         seconds = np.maximum(self._ep_len[ids], 1) * self.dt
@@ -241,28 +184,23 @@ class LeggedEnv(VecEnv):
         """Start new episodes in `env_ids` from randomized standing states."""
         n, m, r = len(env_ids), self.robot.model, self.robot
         init = self.cfg.init_state
-        spawn = None if self.terrain_stage is None else self.terrain_stage.reset(env_ids, self.sim.models)
-        self.randomizer.reset(env_ids, self.sim.models, self.sim.datas, None if spawn is None else spawn.friction)
-        if self.randomizer.motor_scale is not None:   # the new motor strength, where MuJoCo runs the actuator
-            if self.native_pd:
-                scale = np.ones((len(env_ids), self.robot.model.nu))
-                scale[:, self.robot.ctrl_idx] = self.randomizer.motor_scale[env_ids]
-                self.sim.scale_servos(env_ids, scale)
-            elif self.sim.callback is not None:
-                self.actuator.scale[env_ids] = self.randomizer.motor_scale[env_ids]
+        spawn = self.terrain_stage.reset(env_ids, self.sim.models)
+        self.randomizer.reset(env_ids, self.sim.models, self.sim.datas, spawn.friction)
+        if self.actuator.strength is not None:
+            self.actuator.set_strength(env_ids, self.randomizer.motor_scale[env_ids])
         qpos = np.tile(m.qpos0, (n, 1))
-        q = r.default_joint_pos + self.rng.uniform(-init.joint_pos_noise, init.joint_pos_noise, (n, 12))
+        q = r.default_joint_pos + self.rng.uniform(-init.joint_pos_noise, init.joint_pos_noise, (n, r.num_joints))
         q = np.clip(q, r.joint_range[:, 0], r.joint_range[:, 1])
         qpos[:, r.qpos_idx] = q
         yaw = self.rng.uniform(-np.pi, np.pi, n) if init.random_yaw else np.zeros(n)
         qpos[:, 3:7] = yaw_quat(yaw)
         feet_b = self.actions_stage.kin.forward(q)
-        qpos[:, 2] = -feet_b[:, :, 2].min(axis=1) + self._foot_offset + init.drop_height
-        if spawn is not None:  # on the tile's spawn point, facing along directional features (stairs)
-            qpos[:, :2] = spawn.xy
-            qpos[:, 2] += spawn.z
-            qpos[spawn.directional, 3:7] = yaw_quat(spawn.yaw[spawn.directional])
-            self.commands.heading[np.asarray(env_ids)[spawn.directional]] = spawn.yaw[spawn.directional]
+        qpos[:, 2] = -feet_b[:, :, 2].min(axis=1) + r.foot_clearance + init.drop_height
+        # on the tile's spawn point, facing along directional features (stairs)
+        qpos[:, :2] = spawn.xy
+        qpos[:, 2] += spawn.z
+        qpos[spawn.directional, 3:7] = yaw_quat(spawn.yaw[spawn.directional])
+        self.commands.heading[np.asarray(env_ids)[spawn.directional]] = spawn.yaw[spawn.directional]
         qvel = np.zeros((n, m.nv))
         qvel[:, :3] = self.rng.uniform(-init.base_lin_vel_noise, init.base_lin_vel_noise, (n, 3))
         qvel[:, 3:6] = self.rng.uniform(-init.base_ang_vel_noise, init.base_ang_vel_noise, (n, 3))
@@ -281,28 +219,6 @@ class LeggedEnv(VecEnv):
             v[env_ids] = 0.0
         self._read_state()
 
-    def _foot_clearance_offset(self) -> float:
-        """Height of a foot frame's origin above the bottom of its collision sphere, at the default pose."""
-        import mujoco
-
-        m, r = self.robot.model, self.robot
-        d = mujoco.MjData(m)
-        d.qpos[r.qpos_idx] = r.default_joint_pos
-        mujoco.mj_kinematics(m, d)
-        g = m.geom("foot_LF").id
-        return float(d.site_xpos[r.foot_site_ids[0], 2] - (d.geom_xpos[g, 2] - m.geom_size[g, 0]))
-
-    def _load_robot(self) -> Robot:
-        """The robot on a plane, or (heightfield terrain) without a floor and with the terrain's hfield geom."""
-        if self.terrain_stage is None:
-            return load_robot(self.cfg.robot, self.cfg.sim)
-        rcfg = load_robot_config(self.cfg.robot)
-        spec = build_spec(rcfg, self.cfg.sim, with_floor=False)
-        self.terrain_stage.add_to_spec(spec)
-        model = spec.compile()
-        self.terrain_stage.bind(model)
-        return Robot(cfg=rcfg, sim_cfg=self.cfg.sim, model=model, spec=spec)
-
     # ------------------------------------------------------------------ training-loop hooks
     def set_external_force(self, force: np.ndarray) -> None:
         """Hold a world-frame force (N, 3) on every base until changed (evaluation pushes)."""
@@ -310,22 +226,20 @@ class LeggedEnv(VecEnv):
 
     def end_iteration(self, iteration: int) -> None:
         """Once per training iteration: lets the terrain curriculum update when due."""
-        if self.terrain_stage is not None:
-            self.terrain_stage.end_iteration(iteration)
+        self.terrain_stage.end_iteration(iteration)
 
     def curriculum_state(self) -> dict:
         """The terrain curriculum's state (JSON-able; empty without a curriculum), for checkpoints."""
-        return {} if self.terrain_stage is None else self.terrain_stage.state_dict()
+        return self.terrain_stage.state_dict()
 
     def load_curriculum_state(self, state: dict, restart_at: int | None = None, by_type: bool = False) -> None:
         """Restore `curriculum_state()` (resume; `restart_at`: fine-tuning, the iteration count starts anew there;
         `by_type`: filters may come from another mix of the same terrain types); a no-op without a curriculum."""
-        if self.terrain_stage is not None:
-            self.terrain_stage.load_state_dict(state, restart_at, by_type)
+        self.terrain_stage.load_state_dict(state, restart_at, by_type)
 
     def save_curriculum_plots(self, folder) -> list:
         """PNGs of the curriculum's particle history (none without a curriculum)."""
-        return [] if self.terrain_stage is None else self.terrain_stage.save_plots(folder)
+        return self.terrain_stage.save_plots(folder)
 
     def close(self) -> None:
         self.sim.close()

@@ -7,9 +7,9 @@ from typing import Any
 
 from legged_lbc.actuators import ActuatorConfig
 from legged_lbc.config import ConfigError
-from legged_lbc.ftg import FTGConfig
-from legged_lbc.randomization import RandomizationConfig
-from legged_lbc.robot import SimConfig
+from legged_lbc.mdp.ftg import FTGConfig
+from legged_lbc.mdp.randomization import RandomizationConfig
+from legged_lbc.sim.robot import SimConfig
 
 
 @dataclass

@@ -26,8 +26,8 @@ import sys
 from pathlib import Path
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.actuator_data import parse_proxy
-from legged_lbc.checkpoint import CheckpointError
+from legged_lbc.sysid.actuator_logs import parse_proxy
+from legged_lbc.learning.checkpoint import CheckpointError
 from legged_lbc.config import ConfigError
 
 COLUMNS = (("success_rate", "success", "{:.0%}"), ("fall_rate", "falls", "{:.0%}"),
@@ -38,8 +38,8 @@ PROGRESS_COLUMN = (("mean_progress_m", "progress [m]", "{:.2f}"),)
 def evaluate_teacher(path: str, actuator_overrides: list[str], episodes: int, seconds: float, seed: int,
                         overrides: list[str], terrain: str = "flat") -> dict:
     """Walking metrics of a teacher checkpoint with its training config plus the given overrides."""
-    from legged_lbc.evaluation import evaluate_checkpoint
-    from legged_lbc.policy import checkpoint_train_config
+    from legged_lbc.eval.evaluation import evaluate_checkpoint
+    from legged_lbc.learning.policy import checkpoint_train_config
 
     cfg = checkpoint_train_config(path, overrides + actuator_overrides)
     result = evaluate_checkpoint(path, cfg.env, episodes, seconds, seed, terrain)
@@ -54,9 +54,9 @@ def train_teachers(args: argparse.Namespace) -> tuple[str, str]:
 
     import yaml
 
-    from legged_lbc.checkpoint import latest_checkpoint
+    from legged_lbc.learning.checkpoint import latest_checkpoint
     from legged_lbc.config import load_config
-    from legged_lbc.training import TrainConfig, train
+    from legged_lbc.learning.training import TrainConfig, train
 
     run_dir = Path(args.run_dir)
     paths = []

@@ -26,13 +26,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from legged_lbc.checkpoint import CheckpointError, average_checkpoints, greedy_soup, save_atomic
+from legged_lbc.learning.checkpoint import CheckpointError, save_checkpoint
+from legged_lbc.learning.soup import average_checkpoints, greedy_soup
 
 
 def _success_score(jobs: list[tuple[str, bool]], episodes: int, seconds: float, seed: int):
     """Mean success over the (terrain, nominal) evaluations."""
-    from legged_lbc.evaluation import evaluate_checkpoint
-    from legged_lbc.policy import checkpoint_train_config
+    from legged_lbc.eval.evaluation import evaluate_checkpoint
+    from legged_lbc.learning.policy import checkpoint_train_config
 
     def score(path: Path) -> float:
         env_cfg = checkpoint_train_config(str(path)).env
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     if soup is None:
         parser.error(f"no checkpoint after {paths[0]} raised the score; nothing to average")
-    save_atomic(soup, args.out)
+    save_checkpoint(soup, args.out)
     print(f"averaged {len(paths)} checkpoints -> {args.out}")
     return 0
 

@@ -24,12 +24,12 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
-from legged_lbc.training import TrainConfig
+from legged_lbc.learning.training import TrainConfig
 
 def _policy_fn(env: LeggedEnv, policy_path: str | None):
     if policy_path is None:
         return lambda obs: torch.zeros(env.num_envs, env.num_actions)  # FTG stepping in place
-    from legged_lbc.policy import load_policy
+    from legged_lbc.learning.policy import load_policy
 
     return load_policy(policy_path, env)
 
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "sim":
         out = bench_sim(args)
     else:
-        from legged_lbc.walk_benchmark import bench_walk
+        from legged_lbc.eval.walk_benchmark import bench_walk
 
         out = bench_walk(args)
     print(json.dumps(out, indent=2))

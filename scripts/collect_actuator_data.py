@@ -26,7 +26,7 @@ import json
 import sys
 from pathlib import Path
 
-from legged_lbc.actuator_data import CollectConfig, collect, parse_proxy, save_log
+from legged_lbc.sysid.actuator_logs import CollectConfig, collect, parse_proxy, save_log
 from legged_lbc.config import ConfigError
 
 

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 import legged_lbc  # noqa: F401  (threading setup before torch)
-from legged_lbc.difficulty import SWEEPS, markdown_table, plot_sweeps, run_sweep
+from legged_lbc.eval.difficulty import SWEEPS, markdown_table, plot_sweeps, run_sweep
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,8 +38,8 @@ from pathlib import Path
 
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
-from legged_lbc.evaluation import eval_env_config, evaluate, parse_command
-from legged_lbc.policy import checkpoint_train_config, load_policy
+from legged_lbc.eval.evaluation import eval_env_config, evaluate, parse_command
+from legged_lbc.learning.policy import checkpoint_train_config, load_policy
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.terrain.strip() != "flat":
-            from legged_lbc.terrain_stage import parse_terrain
+            from legged_lbc.mdp.terrain_stage import parse_terrain
 
             specs, is_curriculum = parse_terrain(args.terrain)
             if is_curriculum or len(specs) != 1:

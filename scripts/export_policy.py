@@ -17,9 +17,9 @@ import sys
 from pathlib import Path
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.checkpoint import checkpoint_learning_rate, load_checkpoint, save_atomic
-from legged_lbc.evaluation import evaluate_checkpoint
-from legged_lbc.policy import checkpoint_train_config
+from legged_lbc.learning.checkpoint import Checkpoint, save_checkpoint
+from legged_lbc.eval.evaluation import evaluate_checkpoint
+from legged_lbc.learning.policy import checkpoint_train_config
 
 
 def _git_commit() -> str:
@@ -57,13 +57,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--note", default="", help="a line of context for the provenance section")
     args = p.parse_args(argv)
 
-    data = load_checkpoint(args.checkpoint)
-    shipped = {k: v for k, v in data.items() if k != "optimizer_state_dict"}
-    lr = checkpoint_learning_rate(data)
-    if lr is not None:   # where the adaptive schedule was: fine-tuning continues from here
-        shipped["infos"] = {**(shipped.get("infos") or {}), "learning_rate": lr}
+    ckpt = Checkpoint.load(args.checkpoint)
+    lr = ckpt.learning_rate   # where the adaptive schedule was: fine-tuning continues from here
+    shipped = ckpt.with_infos(**({"learning_rate": lr} if lr is not None else {}))
+    shipped.pop("optimizer_state_dict", None)
     out = Path(args.out)
-    save_atomic(shipped, out)
+    save_checkpoint(shipped, out)
     cfg = checkpoint_train_config(out)
 
     def evaluate_on(terrain: str, nominal: bool = False):
@@ -99,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     section = f"""## {out.name}
 
 - Trained by: `{args.command_line}`
-- Commit: `{args.commit or _git_commit()}`; seed {cfg.seed}; iteration {data.get('iter')}
+- Commit: `{args.commit or _git_commit()}`; seed {cfg.seed}; iteration {ckpt.iteration}
 - Training wall time: {args.wall_s:.0f} s on {_cpu()} ({threads} cores, CPU only, torch {__import__('torch').__version__})
 - Robot {cfg.env.robot}, {cfg.env.num_envs} envs, actuator `{cfg.env.actuator.type}`, actions `{cfg.env.actions.type}`
 - File size: {out.stat().st_size / 1e6:.2f} MB (actor + critic weights, no optimizer state)

@@ -25,9 +25,9 @@ import mujoco  # noqa: E402
 
 from legged_lbc.config import ConfigError  # noqa: E402
 from legged_lbc.env import LeggedEnv  # noqa: E402
-from legged_lbc.evaluation import eval_env_config, evaluate, parse_command  # noqa: E402
-from legged_lbc.policy import checkpoint_train_config, load_policy  # noqa: E402
-from legged_lbc.terrain_stage import parse_terrain  # noqa: E402
+from legged_lbc.eval.evaluation import eval_env_config, evaluate, parse_command  # noqa: E402
+from legged_lbc.learning.policy import checkpoint_train_config, load_policy  # noqa: E402
+from legged_lbc.mdp.terrain_stage import parse_terrain  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def frame(e: LeggedEnv) -> None:
         e.sim.sync([k])      # the batch state into env k's MjData
-        tile = None if e.terrain_stage is None else e.terrain_stage.tiles[k]
+        tile = e.terrain_stage.tiles[k] if e.terrain_stage.heightfield else None
         if tile is not shown_tile[0]:   # a new heightfield tile (reset): upload it to the GPU
             mujoco.mjr_uploadHField(model, renderer._mjr_context, e.terrain_stage.hfield_id)
             shown_tile[0] = tile

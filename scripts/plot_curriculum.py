@@ -9,15 +9,14 @@ Example:
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import legged_lbc  # noqa: F401  (threading setup before torch)
-from legged_lbc.checkpoint import CheckpointError, load_checkpoint
+from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError
 from legged_lbc.terrain import load_curriculum_config
 from legged_lbc.terrain.curriculum import ParticleFilterCurriculum
-from legged_lbc.terrain_stage import filter_names, filter_type, parse_terrain
+from legged_lbc.mdp.terrain_stage import filter_names, filter_type, parse_terrain
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,13 +25,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out-dir", required=True, help="folder for curriculum_<type>.png")
     args = parser.parse_args(argv)
     try:
-        infos = load_checkpoint(args.checkpoint).get("infos") or {}
+        ckpt = Checkpoint.load(args.checkpoint)
+        state, env_cfg = ckpt.curriculum, ckpt.config.get("env", {})
     except CheckpointError as exc:
         parser.error(str(exc))
-    if not infos.get("curriculum"):
+    if not state:
         parser.error(f"checkpoint {args.checkpoint} has no curriculum state (not a terrain-curriculum run)")
-    state = json.loads(infos["curriculum"])
-    env_cfg = (infos.get("config") or {}).get("env", {})
     overrides = [f"{k}={v}" for k, v in (env_cfg.get("curriculum") or {}).items()]
     specs, _ = parse_terrain(env_cfg["terrain"]) if env_cfg.get("terrain") else ([], False)
     spec_of = dict(zip(filter_names(specs), specs))     # the run's specs keep their fixed parameters

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import load_config
-from legged_lbc.training import TrainConfig, train
+from legged_lbc.learning.training import TrainConfig, train
 
 
 def main(argv: list[str] | None = None) -> int:

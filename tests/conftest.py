@@ -8,7 +8,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from legged_lbc.robot import load_robot  # noqa: E402
+from legged_lbc.sim.robot import load_robot  # noqa: E402
 
 
 @pytest.fixture(scope="session")

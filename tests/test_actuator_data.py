@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.actuator_data import CollectConfig, collect, parse_proxy, save_log
+from legged_lbc.sysid.actuator_logs import CollectConfig, collect, parse_proxy, save_log
 from legged_lbc.actuators import ActuatorConfig, make_actuator
 from legged_lbc.actuators.network import (fit_actuator_net, fit_pd_baseline, load_actuator_net, load_log,
                                           make_split, predict_torque, segment_valid, validate_log)

@@ -349,7 +349,7 @@ def test_native_net_matches_numpy_net_with_resets(pd_log):
 
 def test_rough_teacher_config_drives_joints_with_the_sea_fitted_net_from_any_directory(tmp_path, monkeypatch):
     from legged_lbc.config import load_config
-    from legged_lbc.training import TrainConfig
+    from legged_lbc.learning.training import TrainConfig
 
     monkeypatch.chdir(tmp_path)   # the config's relative export/ path is read from the repository root
     cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_rough.yaml")

@@ -6,7 +6,7 @@ import pytest
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError, load_config
-from legged_lbc.training import TrainConfig
+from legged_lbc.learning.training import TrainConfig
 
 FLAT = REPO_ROOT / "configs" / "teacher_flat.yaml"
 
@@ -32,7 +32,7 @@ def test_wrong_type_names_key_and_type():
 
 def test_unknown_reward_term_is_rejected():
     from legged_lbc.env_config import RewardConfig
-    from legged_lbc.rewards import RewardTerms
+    from legged_lbc.mdp.rewards import RewardTerms
 
     with pytest.raises(ConfigError, match=r"unknown reward term 'rewards.weights.lin_vel_trackin'.*lin_vel_tracking"):
         RewardTerms(RewardConfig(weights={"lin_vel_trackin": 1.0}), 0.02)

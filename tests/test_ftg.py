@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from legged_lbc.ftg import FootTrajectoryGenerator, FTGConfig, foot_height, foot_targets_base
+from legged_lbc.mdp.ftg import FootTrajectoryGenerator, FTGConfig, foot_height, foot_targets_base
 
 DT = 0.02
 

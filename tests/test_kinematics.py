@@ -6,8 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from legged_lbc.kinematics import LegKinematics
-from legged_lbc.robot import load_robot
+from legged_lbc.sim.kinematics import LegKinematics
+from legged_lbc.sim.robot import load_robot
 
 ROBOTS = ("anymal_c", "a1")
 

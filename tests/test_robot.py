@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from legged_lbc.config import ConfigError
-from legged_lbc.robot import LEGS, available_robots, load_robot
+from legged_lbc.sim.robot import LEGS, available_robots, load_robot
 
 
 @pytest.mark.parametrize("name", ["anymal_c", "a1"])

@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.evaluation import evaluate_checkpoint
-from legged_lbc.policy import checkpoint_train_config
+from legged_lbc.eval.evaluation import evaluate_checkpoint
+from legged_lbc.learning.policy import checkpoint_train_config
 
 TEACHER = REPO_ROOT / "export" / "anymal_c" / "teacher_flat.pt"
 

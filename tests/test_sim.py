@@ -10,10 +10,10 @@ import torch
 from legged_lbc.actuators import PDActuator
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
-from legged_lbc.math3d import yaw_quat
-from legged_lbc.sim import BatchedSim
-from legged_lbc.state import RobotState
-from legged_lbc.training import TrainConfig
+from legged_lbc.sim.math3d import yaw_quat
+from legged_lbc.sim.batched import BatchedSim
+from legged_lbc.sim.state import RobotState
+from legged_lbc.learning.training import TrainConfig
 
 
 def _standing_states(robot, n: int, rng: np.random.Generator, drop: float = 0.03):
@@ -106,7 +106,7 @@ def test_diverging_env_is_reset_and_counted():
 
 def test_native_pd_matches_numpy_pd(anymal):
     """MuJoCo's position servos compute the same ideal PD as the numpy actuator, every physics step."""
-    from legged_lbc.robot import load_robot, set_native_pd
+    from legged_lbc.sim.robot import load_robot, set_native_pd
 
     n, rng = 6, np.random.default_rng(3)
     qpos, qvel = _standing_states(anymal, n, rng)
@@ -139,7 +139,7 @@ def _env_trajectory(overrides: list[str], steps: int, config: str | None = None)
     for _ in range(steps):
         env.step(torch.randn(12, env.num_actions, generator=gen) * 0.3)
         out.append((env.sim.qpos.copy(), env.sim.actuator_force.copy()))
-    kind = (type(env.actuator).__name__, env.native_pd, env.sim.callback is not None)
+    kind = (type(env.actuator.model).__name__, env.actuator.native_pd, env.sim.callback is not None)
     env.close()
     return out, kind
 

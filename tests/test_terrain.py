@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from legged_lbc.config import ConfigError
-from legged_lbc.robot import WORLD_CONAFFINITY, WORLD_CONTYPE
+from legged_lbc.sim.robot import WORLD_CONAFFINITY, WORLD_CONTYPE
 from legged_lbc.terrain import generators as G
 from legged_lbc.terrain.mujoco_hfield import add_heightfield, update_heightfield
 from legged_lbc.terrain.queries import foot_scan_points, height_at, normal_at, stack_tiles
@@ -296,8 +296,7 @@ def test_foot_scan_points() -> None:
     assert pts.shape == (3, 4, 9, 2)
     np.testing.assert_allclose(pts[:, :, 0], feet)
     np.testing.assert_allclose(np.linalg.norm(pts[:, :, 1:] - feet[:, :, None], axis=-1), 0.12)
-    rot = foot_scan_points(feet, yaw=np.full(3, np.pi / 2))
-    np.testing.assert_allclose(rot[:, :, 1] - feet, np.broadcast_to([0.0, 0.1], (3, 4, 2)), atol=1e-12)
+    np.testing.assert_allclose(pts[:, :, 3] - feet, np.broadcast_to([0.0, 0.12], (3, 4, 2)), atol=1e-12)  # 90°
 
 
 def test_heightfield_terrain_adapter() -> None:
@@ -315,7 +314,7 @@ def test_heightfield_terrain_adapter() -> None:
 
 
 def test_difficulty_sweeps_span_each_range_and_include_the_targets(tmp_path):
-    from legged_lbc.difficulty import SWEEPS, markdown_table, plot_sweeps
+    from legged_lbc.eval.difficulty import SWEEPS, markdown_table, plot_sweeps
 
     ends = {"hills": (0.2, 3.0), "steps": (0.05, 0.3), "stairs_up": (0.02, 0.2), "stairs_down": (0.02, 0.2)}
     for name, sweep in SWEEPS.items():

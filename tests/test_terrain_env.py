@@ -13,13 +13,17 @@ from legged_lbc import REPO_ROOT
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.randomization import RandomizationConfig
+from legged_lbc.mdp.observation_terms import SCAN_POINTS, SCAN_RADIUS, ObservationLayout
+from legged_lbc.mdp.randomization import RandomizationConfig
+from legged_lbc.terrain.queries import scan_offsets
 from legged_lbc.terrain import CurriculumConfig, height_at
-from legged_lbc.terrain_stage import TerrainStage
-from legged_lbc.training import TeacherRunner, TrainConfig
+from legged_lbc.mdp.terrain_stage import TerrainStage
+from legged_lbc.learning.training import TeacherRunner, TrainConfig
 
 SIZES = {"policy": 124, "privileged": 79, "critic": 203}
-FRICTION, EXT_FORCE = slice(72, 76), slice(76, 79)   # in the privileged group
+LAYOUT = ObservationLayout.build(num_joints=12, num_feet=4, num_actions=16)
+FRICTION, EXT_FORCE = LAYOUT.slice("privileged", "friction"), LAYOUT.slice("privileged", "external_force")
+JOINT_POS, JOINT_VEL, COMMANDS = (LAYOUT.slice("policy", t) for t in ("joint_pos", "joint_vel", "commands"))
 HARD = "curriculum:steps:height=0.3,width=0.2,stairs:direction=down,step_height=0.2,hills:amplitude=3.0"
 
 
@@ -46,7 +50,7 @@ def _sizes(env: LeggedEnv) -> dict[str, int]:
 
 def test_flat_default_unchanged():
     env = LeggedEnv(EnvConfig(num_envs=2, num_threads=1))
-    assert _sizes(env) == SIZES and env.terrain_stage is None
+    assert _sizes(env) == SIZES and not env.terrain_stage.heightfield
     assert env.sim.models[0] is env.sim.models[1]           # one shared model, a plane
     assert env.robot.model.geom("floor").type == mujoco.mjtGeom.mjGEOM_PLANE
     cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_flat.yaml")
@@ -74,7 +78,7 @@ def test_spawn_feet_above_terrain_and_not_inside_blocks():
     r = env.robot.model.geom_size[env.robot.model.geom("foot_LF").id, 0]
     pts = env.foot_pos_w[:, :, None, :2] + r * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]])
     ground = env.terrain.height_at(pts.reshape(6, -1, 2)).reshape(6, 4, 5).max(axis=2)
-    assert (env.foot_pos_w[:, :, 2] - env._foot_offset - ground > 0.0).all()
+    assert (env.foot_pos_w[:, :, 2] - env.robot.foot_clearance - ground > 0.0).all()
     stairs = [i for i in range(6) if env.terrain_stage.tiles[i].type == "stairs"]
     assert np.allclose(env.state.base_pos[stairs, 0], -3.0) and np.allclose(env.state.gravity_b[stairs, 2], -1.0)
     assert np.allclose(np.arctan2(env.state.base_rot[stairs, 1, 0], env.state.base_rot[stairs, 0, 0]), 0.0)
@@ -85,15 +89,16 @@ def test_height_scan_matches_bilinear_query_on_the_env_tile():
     env = _env(HARD, 3)
     for _ in range(5):
         env.step(_zero(env))
-    scan = env.obs_builder.offsets
+    scan = scan_offsets(SCAN_RADIUS, SCAN_POINTS)
     for i in range(3):
         tile = _tile_from_model(env, i)
         assert np.abs(tile - env.terrain_stage.tiles[i].heights).max() < 1e-4 * max(1.0, np.ptp(tile))
         pts = env.foot_pos_w[i, :, None, :2] + scan                      # (4, 9, 2)
         h = height_at(tile, env.terrain_stage.cell_size, env.terrain_stage.base_tile.origin, pts.reshape(1, -1, 2))
         expect = np.clip(env.foot_pos_w[i, :, 2:3] - h.reshape(4, 9), -1.0, 1.0).ravel()
-        np.testing.assert_allclose(env.foot_scan[i], expect, atol=1e-3)
-        np.testing.assert_allclose(env.get_observations()["privileged"][i, :36].numpy(), expect, atol=1e-3)
+        np.testing.assert_allclose(np.clip(env.foot_scan[i], -1.0, 1.0), expect, atol=1e-3)
+        scan_obs = env.get_observations()["privileged"][i, env.observation_layout().slice("privileged", "foot_scan")]
+        np.testing.assert_allclose(scan_obs.numpy(), expect, atol=1e-3)
     env.close()
 
 
@@ -223,11 +228,11 @@ def test_randomization_friction_mass_motor_encoder_noise_per_env():
     np.testing.assert_allclose(obs["privileged"][:, FRICTION].numpy(), env.friction, rtol=1e-6)
     assert env.randomizer.motor_scale.std() > 0
     off = env.randomizer.q_offset
-    clean = obs["critic"][:, :124].numpy()      # the critic sees the policy terms without noise
-    np.testing.assert_allclose(clean[:, 12:24], env.state.q + off - env.robot.default_joint_pos, atol=1e-5)
+    clean = obs["critic"][:, :LAYOUT.size("policy")].numpy()      # the critic sees the policy terms without noise
+    np.testing.assert_allclose(clean[:, JOINT_POS], env.state.q + off - env.robot.default_joint_pos, atol=1e-5)
     noise = obs["policy"].numpy() - clean
-    assert np.abs(noise[:, 12:24]).max() <= 0.01 + 1e-6 and np.abs(noise[:, 24:36]).max() > 0.1
-    assert np.abs(noise[:, :3]).max() == 0.0    # commands are exact
+    assert np.abs(noise[:, JOINT_POS]).max() <= 0.01 + 1e-6 and np.abs(noise[:, JOINT_VEL]).max() > 0.1
+    assert np.abs(noise[:, COMMANDS]).max() == 0.0    # commands are exact
     old = env.friction.copy()
     env.reset_envs(np.array([0]))
     assert not np.allclose(env.friction[0], old[0]) and np.allclose(env.friction[1:], old[1:])
@@ -272,7 +277,7 @@ def test_stairs_traversability_can_ask_for_half_the_commanded_speed(directional_
 def test_stairs_commands_hold_the_tile_heading():
     """On stairs ωz steers back to the stair direction (legged_gym's heading command), so a robot that drifts
     does not end up walking along the steps; elsewhere ωz is the sampled one."""
-    from legged_lbc.commands import CommandSampler
+    from legged_lbc.mdp.commands import CommandSampler
     from legged_lbc.env_config import CommandConfig
 
     cs = CommandSampler(CommandConfig(), 4, 0.02, np.random.default_rng(0))
@@ -302,7 +307,7 @@ def test_stairs_commands_hold_the_tile_heading():
 def test_heading_commands_steer_a_share_of_the_omnidirectional_envs():
     """`heading_prob`: that share of the non-stairs commands steers ωz to a random heading (legged_gym's heading
     commands), the rest keep the drawn ωz; forward-only envs always steer to the tile heading."""
-    from legged_lbc.commands import CommandSampler
+    from legged_lbc.mdp.commands import CommandSampler
     from legged_lbc.env_config import CommandConfig
 
     n = 4000

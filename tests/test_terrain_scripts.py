@@ -14,11 +14,11 @@ from legged_lbc import REPO_ROOT
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.evaluation import eval_env_config, evaluate, evaluate_checkpoint
-from legged_lbc.policy import checkpoint_train_config
+from legged_lbc.eval.evaluation import eval_env_config, evaluate, evaluate_checkpoint
+from legged_lbc.learning.policy import checkpoint_train_config
 from legged_lbc.terrain import CurriculumConfig
-from legged_lbc.terrain_stage import TerrainStage
-from legged_lbc.training import TeacherRunner, TrainConfig
+from legged_lbc.mdp.terrain_stage import TerrainStage
+from legged_lbc.learning.training import TeacherRunner, TrainConfig
 
 
 def test_evaluation_on_stairs_reports_success_rate():

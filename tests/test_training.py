@@ -12,11 +12,11 @@ import pytest
 import torch
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
+from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, latest_checkpoint
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
-from legged_lbc.policy import load_policy
-from legged_lbc.training import TrainConfig, train
+from legged_lbc.learning.policy import load_policy
+from legged_lbc.learning.training import TrainConfig, train
 
 SMALL = ["env.num_envs=16", "num_steps_per_env=8", "save_interval=1"]
 
@@ -48,16 +48,16 @@ def test_sigkill_loses_at_most_one_interval_and_resume_continues(tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     last = latest_checkpoint(run)
-    killed_at = load_checkpoint(last)["iter"]
+    killed_at = Checkpoint.load(last).data["iter"]
     for ckpt in run.glob("model_*.pt"):   # a kill mid-write leaves at most a temporary, never half a checkpoint
-        load_checkpoint(ckpt)
+        Checkpoint.load(ckpt).data
     (run / "model_9.pt.x1y2.tmp").write_bytes(b"half a checkpoint")   # as a kill during torch.save leaves it
     resume = subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "train_teacher.py"), "--resume", str(run),
                              f"max_iterations={killed_at + 3}"], capture_output=True, text=True, timeout=300)
     assert resume.returncode == 0, resume.stderr[-2000:]
     assert f"resumed from {last}" in resume.stdout
     assert not list(run.glob("*.tmp")), "the resume did not clear the interrupted write"
-    assert load_checkpoint(latest_checkpoint(run))["iter"] == killed_at + 2  # 0-based: last of killed_at+3 its
+    assert Checkpoint.load(latest_checkpoint(run)).data["iter"] == killed_at + 2  # 0-based: last of killed_at+3 its
 
 
 def test_bad_checkpoints_are_refused_with_a_reason(tmp_path):
@@ -75,7 +75,7 @@ def test_bad_checkpoints_are_refused_with_a_reason(tmp_path):
     torch.save({"model": {"w": torch.zeros(3)}}, other)
     with pytest.raises(CheckpointError, match="not a legged_lbc policy checkpoint"):
         load_policy(other, env)
-    data = load_checkpoint(good)
+    data = Checkpoint.load(good).data
     data["infos"]["model_kind"] = "student"
     kind = tmp_path / "kind.pt"
     torch.save(data, kind)
@@ -92,7 +92,7 @@ def test_fine_tuning_starts_gently_from_a_trained_teacher(tmp_path):
     """init_from: the learning rate starts where a trained teacher's schedule settles (not 1e-3), features
     that were constant in the old run get identity normalization, and the statistics' memory is cut to one
     iteration of samples."""
-    from legged_lbc.training import FINETUNE_LEARNING_RATE, TeacherRunner
+    from legged_lbc.learning.training import FINETUNE_LEARNING_RATE, TeacherRunner
 
     cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_flat.yaml",
                       ["env.num_envs=2", "env.num_threads=1", "max_iterations=0"])
@@ -110,8 +110,8 @@ def test_fine_tuning_starts_gently_from_a_trained_teacher(tmp_path):
 def test_torch_uses_one_thread_while_the_env_steps_and_all_cores_for_the_update(tmp_path, monkeypatch):
     from rsl_rl.algorithms import PPO
 
-    from legged_lbc.sim import default_num_threads
-    from legged_lbc.training import TeacherRunner
+    from legged_lbc.sim.batched import default_num_threads
+    from legged_lbc.learning.training import TeacherRunner
 
     seen = []
     ppo_update = PPO.update
@@ -145,13 +145,13 @@ def test_averaged_checkpoint_is_the_weight_mean_and_refuses_other_models(tmp_pat
     sys.path.insert(0, str(REPO_ROOT / "scripts"))
     import average_checkpoints as script
 
-    shipped = load_checkpoint(REPO_ROOT / "export/anymal_c/teacher_rough.pt")
+    shipped = Checkpoint.load(REPO_ROOT / "export/anymal_c/teacher_rough.pt").data
     other = {**shipped, "actor_state_dict": {k: v + 1.0 if v.is_floating_point() else v + 7
                                              for k, v in shipped["actor_state_dict"].items()}}
     torch.save(shipped, tmp_path / "a.pt")
     torch.save(other, tmp_path / "b.pt")
     assert script.main([str(tmp_path / "a.pt"), str(tmp_path / "b.pt"), "--out", str(tmp_path / "soup.pt")]) == 0
-    soup = load_checkpoint(tmp_path / "soup.pt")
+    soup = Checkpoint.load(tmp_path / "soup.pt").data
     for k, v in shipped["actor_state_dict"].items():
         expected = v + 0.5 if v.is_floating_point() else v + 7
         assert torch.allclose(soup["actor_state_dict"][k], expected), k
@@ -161,16 +161,16 @@ def test_averaged_checkpoint_is_the_weight_mean_and_refuses_other_models(tmp_pat
     with pytest.raises(SystemExit):
         script.main([str(tmp_path / "a.pt"), str(tmp_path / "c.pt"), "--out", str(tmp_path / "bad.pt")])
     with pytest.raises(CheckpointError, match="holds another model"):
-        from legged_lbc.checkpoint import average_checkpoints
+        from legged_lbc.learning.soup import average_checkpoints
         average_checkpoints([tmp_path / "a.pt", tmp_path / "c.pt"])
 
 
 def test_greedy_soup_keeps_only_checkpoints_that_raise_the_score(tmp_path):
     """The greedy soup takes a candidate only if the average with it scores higher: with the score "closeness of
     the first weight to 1.0", from a start at 0 it keeps +2 (average 1.0) and then skips +1 and -5."""
-    from legged_lbc.checkpoint import greedy_soup
+    from legged_lbc.learning.soup import greedy_soup
 
-    shipped = load_checkpoint(REPO_ROOT / "export/anymal_c/teacher_rough.pt")
+    shipped = Checkpoint.load(REPO_ROOT / "export/anymal_c/teacher_rough.pt").data
     key = next(k for k, v in shipped["actor_state_dict"].items() if v.is_floating_point())
     paths = []
     for name, value in (("start", 0.0), ("plus2", 2.0), ("plus1", 1.0), ("minus5", -5.0)):
@@ -180,7 +180,7 @@ def test_greedy_soup_keeps_only_checkpoints_that_raise_the_score(tmp_path):
         paths.append(tmp_path / f"{name}.pt")
 
     def score(path):
-        return -abs(float(load_checkpoint(path)["actor_state_dict"][key].mean()) - 1.0)
+        return -abs(float(Checkpoint.load(path).data["actor_state_dict"][key].mean()) - 1.0)
     seen = []
     kept, best = greedy_soup(paths, score, on_step=lambda p, s, k: seen.append((p, k)))
     assert kept == [str(paths[0]), str(paths[1])] and best == pytest.approx(0.0)
@@ -192,7 +192,7 @@ def test_greedy_score_mixes_randomized_and_nominal_evaluations(monkeypatch, caps
     --greedy-nominal-terrain (nominal dynamics) evaluations, each run with its own setting."""
     import types
 
-    import legged_lbc.evaluation as evaluation
+    import legged_lbc.eval.evaluation as evaluation
     sys.path.insert(0, str(REPO_ROOT / "scripts"))
     import average_checkpoints as script
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from legged_lbc.actuators.history import offset_lags
 from legged_lbc.actuators.network import ActuatorNet, history_steps
-from legged_lbc.sim import CALLBACK_USERDATA as USERDATA_SIZE
+from legged_lbc.sim.batched import CALLBACK_USERDATA as USERDATA_SIZE
 
 SOURCE = Path(__file__).with_name("net_callback.c")
 _LIB: ctypes.CDLL | None = None

@@ -35,6 +35,7 @@ from torch import nn
 
 from legged_lbc.actuators.fused_mlp import FusedSoftsignMLP
 from legged_lbc.actuators.history import JointHistory
+from legged_lbc.files import write_atomic
 
 LOG_KEYS = ("q_target", "q", "qd", "tau")
 FORMAT = "legged_lbc.actuator_net"
@@ -320,12 +321,10 @@ def fit_pd_baseline(log: dict, split: TimeSplit) -> tuple[float, float, float]:
 
 
 def save_actuator_net(path: str | Path, net: ActuatorNet) -> None:
-    """Write the net atomically (temporary file in the same folder, then os.replace)."""
-    from legged_lbc.checkpoint import save_atomic
-
+    """Write the net atomically."""
     payload = {"format": FORMAT, "version": 1, "history_ms": list(net.history_ms), "hidden": list(net.hidden),
                "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()}}
-    save_atomic(payload, path)
+    write_atomic(path, lambda f: torch.save(payload, f))
 
 
 def load_actuator_net(path: str | Path) -> ActuatorNet:

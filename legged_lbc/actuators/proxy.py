@@ -59,8 +59,3 @@ def record_log(actuator: Actuator, num_steps: int, num_joints: int, dt: float, s
         q = q + dt * qd
     log["dt"] = np.array(dt)
     return log
-
-
-def save_log(path: str | Path, log: dict[str, np.ndarray]) -> None:
-    """Write a log dict as `.npz`."""
-    np.savez(path, **log)

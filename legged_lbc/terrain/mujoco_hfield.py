@@ -13,7 +13,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from legged_lbc.robot import WORLD_CONAFFINITY, WORLD_CONTYPE
+from legged_lbc.sim.robot import WORLD_CONAFFINITY, WORLD_CONTYPE
 from legged_lbc.terrain.generators import Heightfield
 
 MIN_ELEVATION = 1e-4      # MuJoCo needs elevation_z > 0: used for a flat tile

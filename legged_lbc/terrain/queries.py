@@ -4,11 +4,12 @@ Tiles are stacked as `heights (N, rows, cols)` (see `stack_tiles`), with the Hei
 heights[n, r, c] at x = origin[n, 0] + c * cell_size[n], y = origin[n, 1] + r * cell_size[n]. A single
 (rows, cols) tile is shared by all envs. Points outside a tile take the height of its nearest edge.
 Keep the stacked array C-contiguous (a non-contiguous view is copied on every call).
+The env queries terrain through `TerrainQuery`: `HeightfieldTerrain` (per-env tiles) or `FlatTerrain` (a plane).
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Protocol, Sequence
 
 import numpy as np
 
@@ -130,22 +131,16 @@ def normal_at(heights: np.ndarray, cell_size: float | np.ndarray, origin: np.nda
     return out
 
 
-def scan_offsets(radius: float = 0.1, n: int = 8) -> np.ndarray:
+def scan_offsets(radius: float, n: int) -> np.ndarray:
     """(n + 1, 2) offsets: the centre, then n points on a circle of `radius` (angles 2*pi*k/n)."""
-    ang = 2 * np.pi * np.arange(n) / n
-    return np.concatenate([np.zeros((1, 2)), radius * np.stack([np.cos(ang), np.sin(ang)], axis=-1)])
+    ang = np.arange(n) * 2 * np.pi / n
+    return np.concatenate([np.zeros((1, 2)), radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)])
 
 
-def foot_scan_points(foot_xy: np.ndarray, radius: float = 0.1, n: int = 8, yaw: np.ndarray | None = None) -> np.ndarray:
-    """Scan points (N, 4, n + 1, 2) around each foot (N, 4, 2): one under the foot and n on a circle.
-    With `yaw` (N,) the circle is rotated with the base heading (same point order in the base frame)."""
-    off = scan_offsets(radius, n)
-    foot_xy = np.asarray(foot_xy, dtype=np.float64)
-    if yaw is None:
-        return foot_xy[:, :, None, :] + off
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    rot = np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], axis=-1)  # (N, n+1, 2)
-    return foot_xy[:, :, None, :] + rot[:, None, :, :]
+def foot_scan_points(foot_xy: np.ndarray, radius: float, n: int) -> np.ndarray:
+    """Scan points (N, F, n + 1, 2) around each foot (N, F, 2): one under the foot and n on a circle (world
+    axes: the circle does not turn with the base)."""
+    return foot_xy[:, :, None, :] + scan_offsets(radius, n)
 
 
 class HeightfieldTerrain:
@@ -179,3 +174,25 @@ class HeightfieldTerrain:
 
     def normal_at(self, xy: np.ndarray) -> np.ndarray:
         return normal_at(self.heights, self.cell_size, self.origin, xy)
+
+
+class TerrainQuery(Protocol):
+    """Vectorized terrain lookups for all envs (each env may own its own tile)."""
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        """(N, K, 2) world xy → (N, K) terrain height."""
+
+    def normal_at(self, xy: np.ndarray) -> np.ndarray:
+        """(N, K, 2) world xy → (N, K, 3) unit surface normals."""
+
+
+class FlatTerrain:
+    """An infinite plane at z = 0."""
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        return np.zeros(xy.shape[:-1])
+
+    def normal_at(self, xy: np.ndarray) -> np.ndarray:
+        n = np.zeros(xy.shape[:-1] + (3,))
+        n[..., 2] = 1.0
+        return n

@@ -5,21 +5,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from legged_lbc.env_config import ActionConfig
-from legged_lbc.ftg import FootTrajectoryGenerator, foot_targets_base, stride_offset
-from legged_lbc.kinematics import LegKinematics
-from legged_lbc.robot import Robot
+from typing import TYPE_CHECKING
+
+from legged_lbc.mdp.ftg import FootTrajectoryGenerator, foot_targets_base, stride_offset
+from legged_lbc.sim.kinematics import LegKinematics
+
+if TYPE_CHECKING:   # numpy-only at run time: the deploy runner uses this stage without MuJoCo
+    from legged_lbc.env_config import ActionConfig
+    from legged_lbc.sim.robot import Robot
 
 
 class ActionStage:
     """Turns actions into joint targets; owns the foot trajectory generator's state."""
 
-    def __init__(self, cfg: ActionConfig, robot: Robot, num_envs: int, dt: float) -> None:
+    def __init__(self, cfg: ActionConfig, kin: LegKinematics, default_q: np.ndarray, joint_range: np.ndarray,
+                 num_envs: int, dt: float) -> None:
+        """`kin`: the legs' kinematics; `default_q` (joints,) and `joint_range` (joints, 2) in canonical order."""
         self.cfg = cfg
-        self.kin = LegKinematics.from_robot(robot)
+        self.kin = kin
         self.ftg = FootTrajectoryGenerator(num_envs, cfg.ftg, dt)
-        self.default_q = robot.default_joint_pos
-        self.lower, self.upper = robot.joint_range[:, 0], robot.joint_range[:, 1]
+        self.default_q = np.asarray(default_q, dtype=np.float64)
+        self.lower, self.upper = np.asarray(joint_range)[:, 0], np.asarray(joint_range)[:, 1]
         self.nominal_foot = self.kin.nominal_foot_pos()
         """(4, 3) foot positions in the base frame at the default pose."""
         self.nominal_rel_hip = self.nominal_foot - self.kin.hip_pos
@@ -27,13 +33,21 @@ class ActionStage:
         self.foot_targets = np.broadcast_to(self.nominal_foot, (num_envs, 4, 3)).copy()
         """(N, 4, 3) foot targets in the base frame of the last step (FTG types)."""
 
+    @classmethod
+    def from_robot(cls, cfg: ActionConfig, robot: Robot, num_envs: int, dt: float) -> "ActionStage":
+        return cls(cfg, LegKinematics.from_robot(robot), robot.default_joint_pos, robot.joint_range, num_envs, dt)
+
+    def clip(self, actions: np.ndarray) -> np.ndarray:
+        """Actions clipped to ±`clip`: what `joint_targets` takes, and what the observations show as last action."""
+        return np.clip(actions, -self.cfg.clip, self.cfg.clip)
+
     def reset(self, env_ids: np.ndarray, rng: np.random.Generator) -> None:
         self.ftg.reset(env_ids, rng)
         self.foot_targets[env_ids] = self.nominal_foot
 
     def joint_targets(self, actions: np.ndarray, base_quat: np.ndarray, commands: np.ndarray) -> np.ndarray:
-        """(N, A) actions and (N, 3) commands → (N, 12) joint position targets in canonical order."""
-        a = np.clip(actions, -self.cfg.clip, self.cfg.clip)
+        """(N, A) clipped actions (`clip`) and (N, 3) commands → (N, 12) joint position targets, canonical order."""
+        a = actions
         command_is_zero = ~commands.any(axis=1)
         if self.cfg.type == "joint_target":
             self.ftg.step(np.zeros((a.shape[0], 4)), command_is_zero)

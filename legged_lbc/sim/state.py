@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legged_lbc.math3d import quat_to_matrix, rotate_inverse
-from legged_lbc.robot import Robot
-from legged_lbc.sim import BatchedSim
+from legged_lbc.sim.math3d import quat_to_matrix, rotate_inverse
+from legged_lbc.sim.robot import Robot
+from legged_lbc.sim.batched import BatchedSim
 
 
 def _per_leg(flags: np.ndarray, legs: np.ndarray) -> np.ndarray:

@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 
 from legged_lbc import REPO_ROOT
-from legged_lbc.assets import find_urdf
+from legged_lbc.sim.assets import find_urdf
 from legged_lbc.config import ConfigError, load_config
-from legged_lbc.sim import CALLBACK_USERDATA
+from legged_lbc.sim.batched import CALLBACK_USERDATA
 
 ROBOTS_DIR = REPO_ROOT / "robots"
 LEGS = ("LF", "RF", "LH", "RH")
@@ -264,6 +264,23 @@ class Robot:
     def ctrl_idx(self) -> np.ndarray:
         """MuJoCo actuator index of each canonical joint (actuators are created in canonical order)."""
         return np.array([self.model.actuator(n).id for n in self.cfg.joint_names])
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.cfg.joint_names)
+
+    @property
+    def num_feet(self) -> int:
+        return len(LEGS)
+
+    @cached_property
+    def foot_clearance(self) -> float:
+        """Height of a foot frame's origin above the bottom of its collision sphere, at the default pose."""
+        m, d = self.model, mujoco.MjData(self.model)
+        d.qpos[self.qpos_idx] = self.default_joint_pos
+        mujoco.mj_kinematics(m, d)
+        g = m.geom(f"foot_{LEGS[0]}").id
+        return float(d.site_xpos[self.foot_site_ids[0], 2] - (d.geom_xpos[g, 2] - m.geom_size[g, 0]))
 
     @cached_property
     def foot_site_ids(self) -> np.ndarray:

@@ -49,8 +49,8 @@ def run_sweep(policy_path: str, names: list[str], points: int, episodes: int, se
     `nominal`: without domain randomization (`evaluation.eval_env_config`)."""
     from tqdm import tqdm
 
-    from legged_lbc.evaluation import evaluate_checkpoint
-    from legged_lbc.policy import checkpoint_train_config
+    from legged_lbc.eval.evaluation import evaluate_checkpoint
+    from legged_lbc.learning.policy import checkpoint_train_config
 
     base = checkpoint_train_config(policy_path).env
     jobs = [(SWEEPS[n], v) for n in names for v in SWEEPS[n].values(points)]

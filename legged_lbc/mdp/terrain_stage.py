@@ -4,10 +4,11 @@ at every reset, spawn poses, tile-edge terminations, and the particle-filter cur
 `EnvConfig.terrain` forms:
   `TYPE[:key=value,...]`            one terrain spec for all envs (free parameters at their defaults);
   `curriculum:TYPE[:k=v,...],TYPE`  env i gets type i % k; its free parameters come from that type's
-                                    particle filter at each reset (DESIGN §4);
+                                    particle filter at each reset (docs/design.md §4);
   `rough`                           = `curriculum:hills,steps,stairs`.
 Unfixed categorical parameters (stairs `direction`) are drawn at random, or in evaluation alternate over
-the envs of a type (half the stairs episodes up, half down).
+the envs of a type (half the stairs episodes up, half down). `flat` is a plane in the robot's own model:
+`FlatStage`, whose hooks do nothing (`make_terrain_stage` picks the stage).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from legged_lbc.config import ConfigError
 from legged_lbc.terrain import (CurriculumConfig, Heightfield, ParticleFilterCurriculum, TerrainSpec, add_heightfield,
                                 height_at, update_heightfield)
 from legged_lbc.terrain.generators import GENERATORS
-from legged_lbc.terrain.queries import HeightfieldTerrain
+from legged_lbc.terrain.queries import FlatTerrain, HeightfieldTerrain
+from legged_lbc.sim.robot import Robot, SimConfig, build_spec, load_robot, load_robot_config
 
 ALIASES = {"rough": "curriculum:hills,steps,stairs"}
 DIRECTIONAL_TYPES = ("stairs",)
@@ -71,11 +73,57 @@ class Spawn:
     z: np.ndarray           # (n,) terrain height to stand on (max under the footprint)
     yaw: np.ndarray         # (n,) tile heading, used where `directional`
     directional: np.ndarray  # (n,) bool
-    friction: np.ndarray    # (n,) the tile's ground friction
+    friction: np.ndarray | None  # (n,) the tile's ground friction; None on flat ground (the model's)
+
+
+class FlatStage:
+    """Flat ground: a plane in the robot's own model; every terrain hook of the env does nothing."""
+
+    heightfield = False
+    """The envs share one MjModel with a plane (nothing terrain-related is written per env)."""
+
+    def __init__(self, num_envs: int) -> None:
+        self.n = num_envs
+        self.query = FlatTerrain()
+        self.directional = np.zeros(num_envs, dtype=bool)
+
+    def build_robot(self, robot: str, sim: SimConfig) -> Robot:
+        return load_robot(robot, sim)
+
+    def reset(self, env_ids: np.ndarray, models: list[mujoco.MjModel]) -> Spawn:
+        n = len(env_ids)
+        return Spawn(np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool), None)
+
+    def off_tile(self, base_xy: np.ndarray) -> np.ndarray:
+        return np.zeros(len(base_xy), dtype=bool)
+
+    def track(self, lin_vel_w: np.ndarray, commands: np.ndarray, yaw: np.ndarray) -> None:
+        pass
+
+    def end_episodes(self, env_ids: np.ndarray, fell: np.ndarray) -> None:
+        pass
+
+    def end_iteration(self, iteration: int) -> bool:
+        return False
+
+    def log(self) -> dict[str, float]:
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any], restart_at: int | None = None, by_type: bool = False) -> None:
+        pass
+
+    def save_plots(self, folder: str | Path) -> list[Path]:
+        return []
 
 
 class TerrainStage:
     """Per-env heightfield tiles, their spawn points, edge checks and the curriculum bookkeeping."""
+
+    heightfield = True
+    """Each env's MjModel holds its own heightfield tile."""
 
     def __init__(self, text: str, num_envs: int, rng: np.random.Generator, curriculum_cfg: CurriculumConfig,
                  edge_margin: float, evaluation: bool = False, policy_dt: float = 0.02,
@@ -119,6 +167,15 @@ class TerrainStage:
         self._grid_pts: np.ndarray | None = None
 
     # ------------------------------------------------------------------ model
+    def build_robot(self, robot: str, sim: SimConfig) -> Robot:
+        """The robot without a floor, with the terrain's hfield geom."""
+        rcfg = load_robot_config(robot)
+        spec = build_spec(rcfg, sim, with_floor=False)
+        self.add_to_spec(spec)
+        model = spec.compile()
+        self.bind(model)
+        return Robot(cfg=rcfg, sim_cfg=sim, model=model, spec=spec)
+
     def add_to_spec(self, spec: mujoco.MjSpec) -> None:
         """Add the hfield asset and its world geom (flat until the first reset)."""
         add_heightfield(spec, self.base_tile, HFIELD)
@@ -273,3 +330,12 @@ class TerrainStage:
             f.plot_history(path)
             paths.append(path)
         return paths
+
+
+def make_terrain_stage(text: str, num_envs: int, rng: np.random.Generator, curriculum_cfg: CurriculumConfig,
+                       edge_margin: float, evaluation: bool = False, policy_dt: float = 0.02,
+                       nominal_friction: bool = False) -> FlatStage | TerrainStage:
+    """`FlatStage` for 'flat', else a heightfield `TerrainStage` (arguments as `TerrainStage`)."""
+    if text.strip() == "flat":
+        return FlatStage(num_envs)
+    return TerrainStage(text, num_envs, rng, curriculum_cfg, edge_margin, evaluation, policy_dt, nominal_friction)

@@ -81,3 +81,8 @@ class CommandSampler:
     def is_zero(self) -> np.ndarray:
         """(N,) True where the command is exactly zero."""
         return ~self.commands.any(axis=1)
+
+
+def tracking_errors(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) |v_xy − v*_xy| (m/s) and |ω_z − ω*_z| (rad/s), base frame: the tracking metrics."""
+    return np.linalg.norm(lin_vel_b[:, :2] - commands[:, :2], axis=1), np.abs(ang_vel_b[:, 2] - commands[:, 2])

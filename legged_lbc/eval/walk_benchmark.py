@@ -12,8 +12,8 @@ import numpy as np
 
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
-from legged_lbc.evaluation import WALK_CRITERION, eval_env_config, evaluate
-from legged_lbc.training import TeacherRunner, TrainConfig, train
+from legged_lbc.eval.evaluation import WALK_CRITERION, eval_env_config, evaluate
+from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 
 
 class _Walked(Exception):

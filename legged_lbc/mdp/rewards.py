@@ -15,7 +15,7 @@ import numpy as np
 
 from legged_lbc.config import ConfigError
 from legged_lbc.env_config import RewardConfig
-from legged_lbc.state import RobotState
+from legged_lbc.sim.state import RobotState
 
 
 @dataclass

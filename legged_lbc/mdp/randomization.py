@@ -12,11 +12,9 @@ import mujoco
 import numpy as np
 
 from legged_lbc.config import ConfigError
-from legged_lbc.robot import LEGS
+from legged_lbc.mdp.observation_terms import DEFAULT_NOISE
+from legged_lbc.sim.robot import LEGS
 
-DEFAULT_NOISE = {"gravity": 0.05, "lin_vel": 0.05, "ang_vel": 0.1, "joint_pos": 0.01, "joint_vel": 1.0,
-                 "joint_pos_error": 0.01, "joint_vel_history": 1.0}
-"""Uniform ± noise per policy-observation term (DESIGN §5's student noise; terms from observations.py)."""
 
 
 def _check_range(name: str, lo_hi: list[float]) -> None:
@@ -168,12 +166,3 @@ class Randomizer:
         """Hold a world-frame force (N, 3) on every base until changed (evaluation pushes)."""
         self.external_force[:] = force
         sim.set_body_force(self.base_id, self.external_force)
-
-
-def noise_vector(term_sizes: list[tuple[str, int]], scales: dict[str, float]) -> np.ndarray:
-    """(dim,) per-element noise amplitude of the policy group from its (term, size) layout."""
-    unknown = sorted(set(scales) - {name for name, _ in term_sizes})
-    if unknown:
-        raise ConfigError(f"randomization.observation_noise.scales: unknown terms {unknown}; "
-                          f"valid: {[name for name, _ in term_sizes]}")
-    return np.concatenate([np.full(size, float(scales.get(name, 0.0))) for name, size in term_sizes])

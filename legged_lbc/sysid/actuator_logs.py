@@ -42,10 +42,11 @@ import numpy as np
 
 from legged_lbc.actuators import ActuatorConfig, make_actuator
 from legged_lbc.config import ConfigError
-from legged_lbc.kinematics import LegKinematics
-from legged_lbc.math3d import quat_to_matrix, yaw_quat
-from legged_lbc.robot import Robot, load_robot
-from legged_lbc.sim import BatchedSim
+from legged_lbc.files import write_atomic
+from legged_lbc.sim.kinematics import LegKinematics
+from legged_lbc.sim.math3d import quat_to_matrix, yaw_quat
+from legged_lbc.sim.robot import Robot, load_robot
+from legged_lbc.sim.batched import BatchedSim
 
 PROXY_TYPES = ("sea", "pd", "net", "reference_mlp", "reference_lstm")
 MULTISINE, CHIRP, STEP = 0, 1, 2
@@ -173,15 +174,6 @@ class _Excitation:
         return np.where((self.kind == STEP)[..., None], step, out)
 
 
-def _foot_clearance(robot: Robot) -> float:
-    """Height of a foot frame's origin above the bottom of its collision sphere (as LeggedEnv computes it)."""
-    m, d = robot.model, mujoco.MjData(robot.model)
-    d.qpos[robot.qpos_idx] = robot.default_joint_pos
-    mujoco.mj_kinematics(m, d)
-    g = m.geom("foot_LF").id
-    return float(d.site_xpos[robot.foot_site_ids[0], 2] - (d.geom_xpos[g, 2] - m.geom_size[g, 0]))
-
-
 class ActuatorDataCollector:
     """N simulated robots driven through a proxy actuator; `run(steps)` returns the concatenated log."""
 
@@ -199,7 +191,7 @@ class ActuatorDataCollector:
         self.excitation = _Excitation(cfg, n, self.rng)
         self.base_id = r.model.body(r.cfg.base_body).id
         self.mass = float(mujoco.mj_getTotalmass(r.model))
-        self.clearance = _foot_clearance(r)
+        self.clearance = r.foot_clearance
         self.base_adr = r.body_contact_adr["base"]
         self.now = np.zeros(n)
         self.episode = np.arange(n)
@@ -368,19 +360,5 @@ def collect(cfg: CollectConfig, proxy: ActuatorConfig | str, progress: bool = Tr
 
 
 def save_log(path: str | Path, log: dict[str, np.ndarray]) -> Path:
-    """Write a log as `.npz` atomically (temporary file in the same folder, then os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **log)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the log the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write a log as `.npz` atomically."""
+    return write_atomic(path, lambda f: np.savez(f, **log))

@@ -21,8 +21,9 @@ import torch
 
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.math3d import yaw_of
-from legged_lbc.randomization import RandomizationConfig
+from legged_lbc.mdp.commands import tracking_errors
+from legged_lbc.sim.math3d import yaw_of
+from legged_lbc.mdp.randomization import RandomizationConfig
 
 EVAL_RANGES = {"lin_vel_x": [-1.0, 1.0], "lin_vel_y": [-0.5, 0.5], "ang_vel_z": [-1.0, 1.0]}
 COMMAND_PERIOD_S = 5.0
@@ -95,7 +96,7 @@ def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, se
                         hold_heading: bool = True, nominal: bool = False) -> EvalResult:
     """`evaluate` the policy saved at `path` in a fresh evaluation env built from `base` (its training env config,
     with any overrides) by `eval_env_config`; the env is closed afterwards."""
-    from legged_lbc.policy import load_policy
+    from legged_lbc.learning.policy import load_policy
 
     env = LeggedEnv(eval_env_config(base, episodes, seconds, seed, terrain, nominal))
     try:
@@ -110,7 +111,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     its later samples are ignored. `push` (N): lateral force on the base for 5 s mid-episode. `hold_heading`:
     on terrain, a command with ωz = 0 steers ωz back to the start heading (stairs always do, as in training)."""
     n = env.num_envs
-    terrain = env.terrain_stage is not None
+    terrain = env.terrain_stage.heightfield
     if command is None and terrain:
         command = TERRAIN_COMMAND
     if command is not None:
@@ -159,8 +160,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
             progress[live] = np.sum((env.state.base_pos[live, :2] - start[live]) * direction[live], axis=1)
             finished |= dones.numpy()
             valid &= ~finished
-        lin_err = np.linalg.norm(env.state.lin_vel_b[:, :2] - cmd[:, :2], axis=1)
-        yaw_err = np.abs(env.state.ang_vel_b[:, 2] - cmd[:, 2])
+        lin_err, yaw_err = tracking_errors(env.state.lin_vel_b, env.state.ang_vel_b, cmd)
         lin_err_sum += float(lin_err[valid].sum())
         yaw_err_sum += float(yaw_err[valid].sum())
         count += int(valid.sum())

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legged_lbc.math3d import quat_to_matrix, yaw_of
+from legged_lbc.sim.math3d import quat_to_matrix, yaw_of
 
 TWO_PI = 2.0 * np.pi
 TROT_PHASES = np.array([0.0, np.pi, np.pi, 0.0])

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import random
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -19,11 +17,12 @@ from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 from tqdm import tqdm
 
-from legged_lbc.checkpoint import check_compatible, checkpoint_learning_rate, load_checkpoint, save_atomic
+from legged_lbc.learning.checkpoint import (TEACHER, Checkpoint, latest_checkpoint, make_infos, remove_partial_writes,
+                                           save_checkpoint)
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.sim import default_num_threads
+from legged_lbc.sim.batched import default_num_threads
 
 
 @dataclass
@@ -81,7 +80,7 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
         "save_interval": cfg.save_interval,
         "obs_groups": {"actor": ["policy", "privileged"], "critic": ["critic"]},
         "algorithm": {"class_name": "PPO", **asdict(cfg.ppo)},
-        "actor": {"class_name": "legged_lbc.models.teacher:TeacherModel", "hidden_dims": m.hidden_dims,
+        "actor": {"class_name": "legged_lbc.learning.models.teacher:TeacherModel", "hidden_dims": m.hidden_dims,
                   "activation": m.activation, "latent_dim": m.latent_dim,
                   "obs_normalization": m.obs_normalization, "distribution_cfg": dist},
         "critic": {"class_name": "MLPModel", "hidden_dims": m.critic_hidden_dims, "activation": m.activation,
@@ -131,7 +130,7 @@ schedule settles on a trained teacher (4e-5 to 1.3e-4 with 256 envs x 24 steps, 
 class TeacherRunner(OnPolicyRunner):
     """OnPolicyRunner with atomic checkpoints that carry the config, and weights-only loading."""
 
-    MODEL_KIND = "teacher"
+    MODEL_KIND = TEACHER
 
     def __init__(self, env: LeggedEnv, cfg: TrainConfig, log_dir: str | None,
                  on_iteration: Callable[[int, dict], None] | None = None) -> None:
@@ -169,37 +168,32 @@ class TeacherRunner(OnPolicyRunner):
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
-        saved["infos"] = {"model_kind": self.MODEL_KIND, "obs_dims": self.obs_dims(),
-                          "num_actions": self.env.num_actions, "config": asdict(self.train_cfg),
-                          "saved_at": time.time(), **(infos or {})}
-        curriculum = self.env.curriculum_state()
-        if curriculum:
-            saved["infos"]["curriculum"] = json.dumps(curriculum)   # plain JSON: safe to load weights-only
-        save_atomic(saved, path)
+        saved["infos"] = make_infos(self.MODEL_KIND, self.obs_dims(), self.env.num_actions, asdict(self.train_cfg),
+                                    self.env.curriculum_state(), **(infos or {}))
+        save_checkpoint(saved, path)
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
-        data = load_checkpoint(path)
-        check_compatible(data, path, self.MODEL_KIND, self.obs_dims())
+        ckpt = Checkpoint.load(path).require_kind(self.MODEL_KIND)
+        ckpt.check_obs_dims(self.obs_dims())
         try:
-            load_iteration = self.alg.load(data, load_cfg, strict)
+            load_iteration = self.alg.load(ckpt.data, load_cfg, strict)
         except RuntimeError as exc:
             raise RuntimeError(f"checkpoint '{path}' does not match the model of this config: {exc}") from exc
-        infos = data.get("infos") or {}
         if load_iteration:             # a resume: the curriculum continues where it was
-            self.current_learning_iteration = int(data["iter"]) + 1
-            if infos.get("curriculum"):
-                self.env.load_curriculum_state(json.loads(infos["curriculum"]))
-        return infos
+            self.current_learning_iteration = ckpt.iteration + 1
+            if ckpt.curriculum:
+                self.env.load_curriculum_state(ckpt.curriculum)
+        return ckpt.infos
 
     def continue_curriculum(self, path: str) -> bool:
         """Fine-tuning: take over the checkpoint's terrain curriculum if it ran the same terrain types, in any
         mix (e.g. continuing a shipped rough teacher with more stairs envs); False (fresh curriculum) otherwise."""
-        state = (load_checkpoint(path).get("infos") or {}).get("curriculum")
+        state = Checkpoint.load(path).curriculum
         if not state or not self.env.curriculum_state():
             return False
         try:
-            self.env.load_curriculum_state(json.loads(state), restart_at=self.current_learning_iteration, by_type=True)
+            self.env.load_curriculum_state(state, restart_at=self.current_learning_iteration, by_type=True)
         except ConfigError:
             return False
         return True
@@ -209,8 +203,7 @@ class TeacherRunner(OnPolicyRunner):
         initial one: a fresh Adam step at 1e-3 on a trained teacher gave a KL of 3-9 (the schedule's target is
         0.01) and undid the flat gait in one iteration (measured). Exported checkpoints carry no optimizer:
         then the learning rate export_policy.py recorded, else FINETUNE_LEARNING_RATE."""
-        data = load_checkpoint(path)
-        lr = checkpoint_learning_rate(data) or FINETUNE_LEARNING_RATE
+        lr = Checkpoint.load(path).learning_rate or FINETUNE_LEARNING_RATE
         self.alg.learning_rate = min(lr, self.alg.learning_rate)
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate
@@ -245,8 +238,6 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     """Train a teacher into `run_dir` (checkpoints every `save_interval` iterations, and on Ctrl-C; with a
     terrain curriculum also `curriculum_<type>.png`, the particle history per type).
     `runner_holder["runner"]` is set to the runner before training starts (for callbacks)."""
-    from legged_lbc.checkpoint import latest_checkpoint, remove_partial_writes
-
     seed_everything(cfg.seed)
     env = make_env(cfg)
     runner = TeacherRunner(env, cfg, str(run_dir), on_iteration=on_iteration)

@@ -1,0 +1,1 @@
+"""Evaluation: deterministic rollouts and their metrics, difficulty sweeps, the walking benchmark."""
