@@ -12,7 +12,7 @@ env:
   decimation: 4
   # Ideal PD joints: this config bootstraps a gait from scratch. Through the SEA-fitted actuator net from scratch
   # the teacher did not learn to track (lin err 0.60 m/s after 1000 iterations, vs 0.15 reached at iteration 839
-  # with PD; `benchmark.py walk`, session 4). configs/teacher_rough.yaml fine-tunes through the net.
+  # with PD; `benchmark.py walk`). configs/teacher_rough.yaml fine-tunes through the net (docs/design.md §6).
   actuator: {type: pd}
   commands:
     lin_vel_x: [-1.0, 1.0]
@@ -22,8 +22,8 @@ env:
   actions:
     type: ftg
     ftg:
-      initial_phase: trot        # DESIGN: random; a trot start saves PPO from first learning to synchronise legs
-      stride_from_command: true  # command-following stride prior (see legged_lbc/ftg.py:stride_offset)
+      initial_phase: trot        # Lee et al.: random; a trot start saves PPO from first learning to synchronise legs (docs/design.md §3)
+      stride_from_command: true  # command-following stride prior (legged_lbc/mdp/ftg.py:stride_offset; docs/design.md §3)
   rewards:
     tracking_sigma: 0.25
     weights:

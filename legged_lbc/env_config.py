@@ -83,7 +83,7 @@ class InitStateConfig:
 
 @dataclass
 class RewardConfig:
-    """Reward term weights (terms are the functions in legged_lbc/rewards.py) and their shape parameters."""
+    """Reward term weights (terms are the functions in legged_lbc/mdp/rewards.py) and their shape parameters."""
 
     weights: dict[str, float] = field(default_factory=dict)
     tracking_sigma: float = 0.25
@@ -111,7 +111,7 @@ class EnvConfig:
     terrain: str = "flat"
     """flat (a plane), a terrain spec `TYPE[:key=value,...]` (e.g. 'stairs:step_height=0.12,step_width=0.3'),
     `curriculum:TYPE,TYPE,...` (particle-filter curriculum per type) or `rough` (= curriculum:hills,steps,stairs);
-    see legged_lbc/terrain_stage.py."""
+    see legged_lbc/mdp/terrain_stage.py."""
     terrain_edge_margin: float = 0.5
     """On heightfields an episode ends (as a time-out) when the base is this close to its tile's edge (m)."""
     curriculum: dict[str, Any] = field(default_factory=dict)

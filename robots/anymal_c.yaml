@@ -10,5 +10,6 @@ shank_bodies: [LF_shank_fixed, RF_shank_fixed, LH_shank_fixed, RH_shank_fixed]
 # Default standing pose (rad), canonical order.
 default_joint_pos: [0.0, 0.6, -0.9, 0.0, 0.6, -0.9, 0.0, -0.6, 0.9, 0.0, -0.6, 0.9]
 init_base_height: 0.60
+# Ideal-PD gains (N·m/rad, N·m·s/rad): at 80 / 2 the stance legs sag ~0.5 rad in a trot (docs/design.md §6).
 kp: 200.0
 kd: 5.0

@@ -5,7 +5,7 @@ The robot's 12 joints are driven through the proxy (the analytic SEA model or a 
 with wide-band excitation: IK'd foot motions (sums of sines, chirps, steps; 1–25 Hz, 5–10 cm), feet making
 and breaking contact (free-standing robots that are pushed and reset when they fall, and harnessed ones
 whose feet swing, land and press), logged every physics step. Output: the .npz log documented in
-legged_lbc/actuator_data.py (dt, q_target, q, qd, tau, segment, foot_contact), ready for
+legged_lbc/sysid/actuator_logs.py (dt, q_target, q, qd, tau, segment, foot_contact), ready for
 scripts/train_actuator.py.
 
 --minutes is simulated time summed over all envs (7 min at 5 ms × 12 joints ≈ 1 M samples).

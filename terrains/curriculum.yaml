@@ -1,4 +1,4 @@
-# Particle-filter terrain curriculum (Lee et al. 2020; DESIGN.md section 4), one filter per terrain type.
+# Particle-filter terrain curriculum (Lee et al. 2020; docs/design.md §4.3), one filter per terrain type.
 n_particle: 10          # particles per terrain type
 n_traj: 6               # trajectories per particle needed before an update
 n_evaluate: 10          # policy iterations between updates
@@ -10,5 +10,5 @@ init_spread: 1          # grid cells above the easy end used at init
 replay_size: 1000       # replay memory capacity (FIFO)
 max_wait: 50            # iterations an update may wait for n_traj trajectories per particle
 velocity_threshold: 0.2 # m/s, for the caller's traversability (command-projected base velocity)
-velocity_window_s: 1.0  # s, the base velocity is averaged over this window (and the first window of an episode skipped)
+velocity_window_s: 1.0  # s, the base velocity is averaged over this window (and the first window of an episode skipped; docs/design.md §4.2)
 directional_velocity_threshold: null  # m/s, the threshold on directional types (stairs); null: velocity_threshold

@@ -6,7 +6,7 @@ params:
   amplitude: {range: [0.2, 3.0], grid: 0.2, default: 1.0, easy: lo, doc: "full scale of the fractal noise (m; raisim zScale): heights span about half of it"}
 options:
   tile_size: 8.0
-  cell_size: 0.2       # DESIGN section 4 (Lee et al.): hills on a 0.2 m grid; roughness is per 0.2 m vertex
+  cell_size: 0.2       # Lee et al. 2020: hills on a 0.2 m grid; roughness is per 0.2 m vertex (docs/design.md §4.1)
   octaves: 5           # fractal Perlin noise as raisim's TerrainGenerator (Lee et al. 2020's simulator)
   gain: 0.45
   lacunarity: 3.0

@@ -6,7 +6,7 @@ params:
   direction: {choices: [up, down], default: up}
 options:
   tile_size: 8.0
-  cell_size: 0.05
+  cell_size: 0.05       # 5 cm cells: 1.75x faster contacts than 2.5 cm; a riser is a 5 cm ramp (docs/design.md §4.1)
   spawn_x: -3.0         # spawn at (spawn_x, 0), facing +x
   landing: 1.0          # flat landing ahead of the spawn before the first step (m)
   top_landing: 1.0      # flat landing at the far end (m)

@@ -37,7 +37,7 @@ def test_tiles_are_centred_with_valid_spawn(name: str) -> None:
 
 
 def test_default_resolutions() -> None:
-    assert TerrainSpec.parse("hills").generate(rng()).cell_size == 0.2   # DESIGN section 4 grid
+    assert TerrainSpec.parse("hills").generate(rng()).cell_size == 0.2   # Lee et al.'s 0.2 m hills grid (docs/design.md §4.1)
     for name in ("steps", "stairs"):
         assert 0.02 <= TerrainSpec.parse(name).generate(rng()).cell_size <= 0.05
 

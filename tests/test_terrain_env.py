@@ -262,7 +262,7 @@ def test_pushes_appear_in_external_force():
 
 @pytest.mark.parametrize("directional_threshold, expected", [(None, [1.0, 1.0]), (1.0, [1.0, 0.0])])
 def test_stairs_traversability_can_ask_for_half_the_commanded_speed(directional_threshold, expected):
-    """Hills and stairs envs walking at 0.25 m/s under a 0.6 m/s command: DESIGN's 0.2 m/s threshold counts both
+    """Hills and stairs envs walking at 0.25 m/s under a 0.6 m/s command: Lee et al.'s 0.2 m/s threshold (docs/design.md §4.2) counts both
     as traversing; `directional_velocity_threshold: 1.0` asks stairs for half the commanded speed (0.3 m/s)."""
     cfg = CurriculumConfig(velocity_window_s=0.02, directional_velocity_threshold=directional_threshold)
     stage = TerrainStage("curriculum:hills,stairs", 2, np.random.default_rng(0), cfg, edge_margin=0.5)

@@ -1,7 +1,7 @@
 """Allocation-free float32 inference of a small softsign MLP, for actuator nets evaluated every physics step.
 
 At 3072 rows (256 envs × 12 joints) and width 32 the per-op overhead matters as much as the arithmetic.
-The forward runs in numpy (single-threaded BLAS, see legged_lbc/sim.py) into preallocated buffers: torch's
+The forward runs in numpy (single-threaded BLAS, see legged_lbc/sim/batched.py) into preallocated buffers: torch's
 OpenMP pool would otherwise wake up at every physics step, next to the MuJoCo threads. Measured here:
 1.15 ms per call through torch with 2 threads vs ~0.2 ms in numpy, 6-32-32-1, 3072 rows.
 """

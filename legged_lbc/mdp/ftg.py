@@ -1,4 +1,4 @@
-"""Foot trajectory generator (Lee et al. 2020; DESIGN §3): per-leg phase oscillators → foot height
+"""Foot trajectory generator (Lee et al. 2020; docs/design.md §3): per-leg phase oscillators → foot height
 offsets, and the per-leg horizontal frame that turns FTG heights + policy residuals into base-frame
 foot targets for the IK.
 
@@ -26,7 +26,7 @@ class FTGConfig:
     base_frequency: float = 1.25
     """f₀ [Hz] while walking (their code: 1.3 Hz)."""
     swing_height: float = 0.12
-    """Apex clearance h [m] above the nominal foot height (DESIGN: 0.2 m for ANYmal)."""
+    """Apex clearance h [m] above the nominal foot height (Lee et al. 2020: 0.2 m for ANYmal; docs/design.md §3)."""
     stand_delay_s: float = 0.5
     """A zero command held this long [s] sets f₀ = 0 (stand)."""
     frequency_scale: float = 0.5

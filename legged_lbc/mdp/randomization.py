@@ -24,7 +24,7 @@ def _check_range(name: str, lo_hi: list[float]) -> None:
 
 @dataclass
 class FrictionRandomization:
-    """Foot friction per episode ~ N(mean, std) clipped >= min (DESIGN §4)."""
+    """Foot friction per episode ~ N(mean, std) clipped >= min (Lee et al. 2020; docs/design.md §5.5)."""
 
     enabled: bool = False
     mean: float = 0.7

@@ -1,7 +1,7 @@
 """Reward terms: small pure functions of a `RewardContext`, weighted from YAML, logged per term.
 
 Each term returns an (N,) array; `RewardTerms` multiplies by weight × policy dt and sums. Positive
-weights reward, negative weights penalise. The paper's terms (DESIGN §5) adapted to (vx, vy, ωz)
+weights reward, negative weights penalise. Lee et al. 2020's terms (docs/design.md §5.3) adapted to (vx, vy, ωz)
 commands.
 """
 

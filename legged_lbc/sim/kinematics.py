@@ -1,7 +1,7 @@
 """Vectorized analytic kinematics of a 3-DoF HAA–HFE–KFE leg, geometry taken from Pinocchio.
 
 `LegKinematics.from_robot` reads, at the neutral configuration, each leg's joint origins, joint axes
-and foot position from the Pinocchio model (Pinocchio is the source of truth, DESIGN §3). Run time is
+and foot position from the Pinocchio model (Pinocchio is the source of truth, docs/design.md §3). Run time is
 plain numpy over (N envs, 4 legs): no Pinocchio, no per-env loop.
 
 Per leg we work in a *leg frame* fixed to the base: x = HAA axis, y = HFE axis (the KFE axis must be

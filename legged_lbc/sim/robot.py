@@ -190,7 +190,7 @@ def build_spec(cfg: RobotConfig, sim: SimConfig, with_floor: bool = True) -> muj
         act.ctrllimited = True
         act.ctrlrange = [-limits[name], limits[name]]
     _add_visual_style(spec)
-    spec.nuserdata = CALLBACK_USERDATA   # per-env tags for physics-step callbacks (legged_lbc/sim.py)
+    spec.nuserdata = CALLBACK_USERDATA   # per-env tags for physics-step callbacks (legged_lbc/sim/batched.py)
     if with_floor:
         floor = spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                                         material="grid")

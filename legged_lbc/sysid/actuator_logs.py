@@ -1,5 +1,5 @@
 """Actuator-data collection: drive the simulated robot through a *hardware proxy* actuator with wide-band
-excitation and log what a real drive log would hold (DESIGN §6: "log the real drives → fit → train").
+excitation and log what a real drive log would hold (docs/design.md §6: log the drives → fit a net → train through it).
 
 Per env and leg, the foot follows IK'd excitation around its nominal stance (in the base frame), re-drawn
 every `redraw_s`: sums of sines (each tone with its own 3-D direction), log chirps, or steps, with

@@ -1,5 +1,5 @@
 """Heightfield terrains, terrain spec strings, MuJoCo hfield glue, vectorised queries and the
-particle-filter curriculum (DESIGN.md section 4)."""
+particle-filter curriculum (Lee et al. 2020; docs/design.md §4)."""
 
 from legged_lbc.terrain.curriculum import CurriculumConfig, ParticleFilterCurriculum, load_curriculum_config
 from legged_lbc.terrain.generators import GENERATORS, Heightfield

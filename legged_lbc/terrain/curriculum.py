@@ -1,4 +1,4 @@
-"""Particle-filter terrain curriculum (Lee et al. 2020; DESIGN.md section 4), one filter per terrain type.
+"""Particle-filter terrain curriculum (Lee et al. 2020; docs/design.md §4.3), one filter per terrain type.
 
 Particles are points on the discretised grid of the spec's free numeric parameters (index 0 = easy end).
 Envs draw a particle at reset (`assign`), the caller reports each finished trajectory's traversability
