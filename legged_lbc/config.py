@@ -153,17 +153,18 @@ def load_config(cls: type[T], path: str | Path | None = None, overrides: list[st
         if not isinstance(merged, dict):
             raise ConfigError(f"config file '{path}' must hold a mapping at the top level")
     if data:
-        merged = _deep_merge(merged, data)
+        merged = deep_merge(merged, data)
     for text in overrides or []:
         keys, value = parse_override(text)
         _apply_override(cls, merged, keys, value)
     return _build(cls, merged)
 
 
-def _deep_merge(base: dict, extra: dict) -> dict:
+def deep_merge(base: dict, extra: dict) -> dict:
+    """`base` with `extra`'s keys merged in, recursively (extra wins)."""
     out = dict(base)
     for k, v in extra.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 

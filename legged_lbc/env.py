@@ -23,6 +23,7 @@ from legged_lbc.actuators.stage import ActuatorStage
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.mdp.actions import ActionStage
 from legged_lbc.mdp.commands import CommandSampler, tracking_errors
+from legged_lbc.mdp.history import ObservationHistory
 from legged_lbc.mdp.observation_terms import ObservationLayout
 from legged_lbc.mdp.observations import ObservationBuilder
 from legged_lbc.mdp.randomization import Randomizer
@@ -68,7 +69,11 @@ class LeggedEnv(VecEnv):
         self.commands = CommandSampler(cfg.commands, n, self.dt, self.rng)
         if self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
-        self.obs_layout = ObservationLayout.build(self.robot.num_joints, self.robot.num_feet, self.num_actions)
+        self.obs_layout = ObservationLayout.build(self.robot.num_joints, self.robot.num_feet, self.num_actions,
+                                                  student=cfg.student_history > 0)
+        self.history = (ObservationHistory(n, cfg.student_history + 1, self.obs_layout.size("student"))
+                        if cfg.student_history > 0 else None)
+        """The student group's last `student_history` + 1 frames per env (None without a student group)."""
         self.obs_builder = ObservationBuilder(n, self.robot.default_joint_pos, self.obs_layout)
         self.rewards = RewardTerms(cfg.rewards, self.dt)
         self.joint_targets = np.broadcast_to(self.robot.default_joint_pos, (n, self.robot.num_joints)).copy()
@@ -86,7 +91,7 @@ class LeggedEnv(VecEnv):
         noise = cfg.randomization.observation_noise
         self._noise_amp = self.obs_layout.noise_amplitude("policy", noise.scales) if noise.enabled else None
         self.reset_envs(np.arange(n))
-        self._obs = self._observe()
+        self.refresh_observations()
 
     # ------------------------------------------------------------------ VecEnv API
     def get_observations(self) -> TensorDict:
@@ -95,6 +100,19 @@ class LeggedEnv(VecEnv):
     def observation_layout(self) -> ObservationLayout:
         """The observation groups' terms (names, sizes, scales, noise, clips), in order."""
         return self.obs_layout
+
+    def observation_history(self) -> np.ndarray:
+        """(N, student_history + 1, student size) the student group's recent frames, oldest first, the last
+        being the current observation; padded at episode starts by repeating the first frame."""
+        if self.history is None:
+            raise RuntimeError("this env keeps no student history: set env.student_history (e.g. 100)")
+        return self.history.window()
+
+    def refresh_observations(self) -> TensorDict:
+        """Observe the current state (after `reset_envs` from outside the step, e.g. an evaluation's start)."""
+        self.episode_length_buf = torch.from_numpy(self._ep_len.copy())
+        self._obs = self._observe()
+        return self._obs
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self.last_last_actions, self.last_actions = self.last_actions, self.actions
@@ -129,8 +147,7 @@ class LeggedEnv(VecEnv):
             self.diverged_total += int(diverged.sum())
             self.reset_envs(done_ids)
         extras["log"]["/sim/diverged_total"] = float(self.diverged_total)
-        self.episode_length_buf = torch.from_numpy(self._ep_len.copy())
-        self._obs = self._observe()
+        self.refresh_observations()
         reward = np.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0)
         return self._obs, torch.from_numpy(reward.astype(np.float32)), torch.from_numpy(done), extras
 
@@ -158,6 +175,9 @@ class LeggedEnv(VecEnv):
             state, self.commands.commands, self.actions_stage.ftg.phase_features(),
             self.actions_stage.ftg.frequencies(), self.actions, self.foot_scan, self.foot_normals,
             self.friction, self.external_force, policy_noise=noise)
+        if self.history is not None:   # the student measures what the policy group shows, noise included
+            obs["student"] = obs["policy"]
+            self.history.push(obs["student"], fresh=self._ep_len == 0)
         return TensorDict({k: torch.from_numpy(v) for k, v in obs.items()}, batch_size=[self.num_envs])
 
     def _reward_context(self, terminated: np.ndarray) -> RewardContext:

@@ -13,8 +13,9 @@ from legged_lbc import REPO_ROOT
 from legged_lbc.actuators import ActuatorConfig, PDActuator, SEAActuator, SEAConfig, make_actuator
 from legged_lbc.actuators.network import (NetActuator, fit_actuator_net, fit_pd_baseline, load_actuator_net,
                                           make_split, predict_torque, save_actuator_net, validate_log)
-from legged_lbc.actuators.proxy import record_log
 from legged_lbc.config import ConfigError
+
+from actuator_rig import record_log
 
 torch.set_num_threads(1)
 REF = REPO_ROOT.parent / "shared" / "reference" / "actuators"

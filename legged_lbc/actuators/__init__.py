@@ -14,7 +14,6 @@ _LAZY = {
     "load_log": "network", "validate_log": "network", "make_split": "network",
     "ReferenceMLPActuator": "reference", "ReferenceLSTMActuator": "reference",
     "load_reference_mlp": "reference", "load_reference_lstm": "reference",
-    "record_log": "proxy",
 }
 
 __all__ = ["Actuator", "ActuatorConfig", "PDActuator", "SEAActuator", "SEAConfig", "make_actuator", *_LAZY]

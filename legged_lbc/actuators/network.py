@@ -1,6 +1,6 @@
 """Learned actuator model (Hwangbo et al. 2019): joint history → joint torque, fitted to logged drive data.
 
-Log format (`.npz`, e.g. from `legged_lbc.actuators.proxy.record_log` or the real robot):
+Log format (`.npz`, e.g. from `scripts/collect_actuator_data.py` or the real robot):
 
     dt        scalar float   sampling period [s] (the net's history offsets must be multiples of it)
     q_target  (T, J) float   joint target sent to the drive at sample t [rad]

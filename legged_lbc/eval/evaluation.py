@@ -120,7 +120,7 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     holds = terrain and hold_heading and command[2] == 0.0
     if terrain:   # walk straight: ωz holds the start heading (legged_gym's heading command)
         env.commands.steer_all(yaw_of(env.state.base_rot) if holds else None)
-    obs = env._observe()
+    obs = env.refresh_observations()
     friction = env.friction.min(axis=1)      # a new array: this episode's (a fall resets the env and redraws it)
     fall_time = np.full(n, np.nan)
     steps = int(round(seconds / env.dt))

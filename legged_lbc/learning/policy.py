@@ -10,23 +10,34 @@ from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
 from legged_lbc.config import load_config
-from legged_lbc.learning.checkpoint import TEACHER, Checkpoint, CheckpointError
+from legged_lbc.learning.checkpoint import STUDENT, Checkpoint, CheckpointError
 
 Policy = Callable[[TensorDict], torch.Tensor]
 
 
 def checkpoint_train_config(path: str | Path, overrides: list[str] | None = None):
-    """The TrainConfig a checkpoint was trained with (stored inside it), with optional overrides."""
+    """The training config a checkpoint was made with (stored inside it; a TrainConfig for a teacher, a
+    StudentTrainConfig for a student), with optional overrides. Its `.env` builds the env the policy runs in."""
+    from legged_lbc.learning.student_training import StudentTrainConfig
     from legged_lbc.learning.training import TrainConfig
 
-    return load_config(TrainConfig, data=Checkpoint.load(path).config, overrides=overrides)
+    ckpt = Checkpoint.load(path)
+    cls = StudentTrainConfig if ckpt.kind == STUDENT else TrainConfig
+    return load_config(cls, data=ckpt.config, overrides=overrides)
 
 
 def load_policy(path: str | Path, env) -> Policy:
-    """A deterministic (mean-action) teacher policy for `env` from a checkpoint, loaded weights-only."""
+    """A deterministic policy for `env` from a teacher or student checkpoint, loaded weights-only."""
+    ckpt = Checkpoint.load(path)
+    if ckpt.kind == STUDENT:
+        return _load_student(ckpt, env)
+    return _load_teacher(ckpt, env)
+
+
+def _load_teacher(ckpt: Checkpoint, env) -> Policy:
     from legged_lbc.learning.training import TrainConfig, rsl_rl_config
 
-    ckpt = Checkpoint.load(path).require_kind(TEACHER)
+    path = ckpt.path
     obs = env.get_observations()
     ckpt.check_obs_dims({k: int(v.shape[-1]) for k, v in obs.items()})
     rl_cfg = rsl_rl_config(load_config(TrainConfig, data=ckpt.config))
@@ -43,4 +54,33 @@ def load_policy(path: str | Path, env) -> Policy:
             return actor(o)
 
     policy.model = actor  # type: ignore[attr-defined]
+    return policy
+
+
+def _load_student(ckpt: Checkpoint, env) -> Policy:
+    """The student, run streaming: before each call, envs whose episode just started (episode length 0) get
+    their window re-padded from their first frame."""
+    from legged_lbc.learning.models.student import StudentModel
+    from legged_lbc.learning.student_training import StudentTrainConfig, rsl_rl_student_config
+
+    obs = env.get_observations()
+    if "student" not in obs.keys():
+        raise CheckpointError(f"checkpoint '{ckpt.path}' holds a student, but this env has no student group; build "
+                              f"the env from the student's config (checkpoint_train_config) or set env.student_history")
+    ckpt.check_obs_dims({k: int(v.shape[-1]) for k, v in obs.items()})
+    rl_cfg = rsl_rl_student_config(load_config(StudentTrainConfig, data=ckpt.config), with_teacher=False)
+    _, student_cfg = resolve_class(rl_cfg["student"])
+    model = StudentModel(obs, rl_cfg["obs_groups"], "student", env.num_actions, **student_cfg)
+    try:
+        model.load_state_dict(ckpt.weights)
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint '{ckpt.path}' does not match the student model: {exc}") from exc
+    model.eval()
+
+    def policy(o: TensorDict) -> torch.Tensor:
+        with torch.inference_mode():
+            model.reset(env.episode_length_buf == 0)
+            return model(o)
+
+    policy.model = model  # type: ignore[attr-defined]
     return policy

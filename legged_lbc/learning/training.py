@@ -3,26 +3,19 @@ safe loading, a progress bar and per-iteration callbacks (rsl_rl's PPO and loop 
 
 from __future__ import annotations
 
-import contextlib
-import io
-import random
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-import torch
 from rsl_rl.modules import EmpiricalNormalization
 from rsl_rl.runners import OnPolicyRunner
-from rsl_rl.utils.logger import Logger
-from tqdm import tqdm
 
-from legged_lbc.learning.checkpoint import (TEACHER, Checkpoint, latest_checkpoint, make_infos, remove_partial_writes,
-                                           save_checkpoint)
+from legged_lbc.learning.checkpoint import TEACHER, Checkpoint, make_infos, save_checkpoint
+from legged_lbc.learning.runners import (attach_progress_logger, learn, resume_latest, seed_everything,
+                                         update_on_all_cores)
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.sim.batched import default_num_threads
 
 
 @dataclass
@@ -65,12 +58,6 @@ class TrainConfig:
             raise ConfigError(f"save_interval must be >= 1, got {self.save_interval}")
 
 
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-
-
 def rsl_rl_config(cfg: TrainConfig) -> dict:
     """The plain-dict configuration rsl_rl's OnPolicyRunner expects."""
     m = cfg.model
@@ -90,38 +77,6 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
     }
 
 
-class _ProgressLogger(Logger):
-    """rsl_rl's Logger writing TensorBoard as usual, but showing a progress bar instead of the text dump."""
-
-    def __init__(self, *args, total: int, on_iteration: Callable[[int, dict], None] | None, **kwargs) -> None:
-        """`on_iteration(iteration, stats)` is called after each iteration's logging."""
-        super().__init__(*args, **kwargs)
-        self.bar = tqdm(total=total, desc="train", unit="it", dynamic_ncols=True)
-        self.on_iteration = on_iteration
-        self.last: dict = {}
-
-    def log(self, it: int, start_it: int, total_it: int, collect_time: float, learn_time: float, **kwargs) -> None:
-        extras = {}
-        for ep in self.ep_extras:
-            for k, v in ep.items():
-                extras.setdefault(k, []).append(float(v))
-        with contextlib.redirect_stdout(io.StringIO()):
-            super().log(it, start_it, total_it, collect_time, learn_time, **kwargs)
-        steps = self.cfg["num_steps_per_env"] * self.num_envs
-        self.last = {"iteration": it, "steps_per_s": steps / (collect_time + learn_time),
-                     "losses": dict(kwargs.get("loss_dict", {})),
-                     "env_steps_per_s": steps / collect_time, "collect_s": collect_time, "learn_s": learn_time,
-                     "mean_reward": float(np.mean(self.rewbuffer)) if self.rewbuffer else float("nan"),
-                     **{k: float(np.mean(v)) for k, v in extras.items()}}
-        self.bar.n = it + 1
-        self.bar.set_postfix(sps=f"{self.last['steps_per_s']:.0f}", rew=f"{self.last['mean_reward']:.2f}",
-                             fall=f"{self.last.get('/episode/fall_rate', float('nan')):.2f}",
-                             vel_err=f"{self.last.get('/tracking/lin_vel_error', float('nan')):.2f}")
-        self.bar.refresh()
-        if self.on_iteration is not None:
-            self.on_iteration(it, self.last)
-
-
 FINETUNE_LEARNING_RATE = 5e-5
 """Initial learning rate when fine-tuning from a checkpoint without optimizer state: where the adaptive
 schedule settles on a trained teacher (4e-5 to 1.3e-4 with 256 envs x 24 steps, measured)."""
@@ -137,30 +92,8 @@ class TeacherRunner(OnPolicyRunner):
         self.train_cfg = cfg
         super().__init__(env, rsl_rl_config(cfg), log_dir=log_dir, device="cpu")
 
-        def per_iteration(it: int, stats: dict) -> None:
-            env.end_iteration(it)          # terrain curriculum update when due
-            if on_iteration is not None:
-                on_iteration(it, stats)
-
-        self.logger = _ProgressLogger(log_dir=log_dir, cfg=self.cfg, env_cfg=asdict(cfg), num_envs=env.num_envs,
-                                      is_distributed=False, gpu_world_size=1, gpu_global_rank=0, device="cpu",
-                                      total=cfg.max_iterations, on_iteration=per_iteration)
-        self.logger.git_status_repos = []
-        self._update_on_all_cores()
-
-    def _update_on_all_cores(self) -> None:
-        """The env keeps torch on one thread while it steps (its physics threads need the cores); the PPO
-        update, which runs while the physics is idle, gets all of them."""
-        update, cores = self.alg.update, default_num_threads()
-
-        def update_on_all_cores() -> dict:
-            torch.set_num_threads(cores)
-            try:
-                return update()
-            finally:
-                torch.set_num_threads(1)
-
-        self.alg.update = update_on_all_cores
+        attach_progress_logger(self, env, asdict(cfg), cfg.max_iterations, on_iteration)
+        update_on_all_cores(self.alg)
 
     def obs_dims(self) -> dict[str, int]:
         return {k: int(v.shape[-1]) for k, v in self.env.get_observations().items()}
@@ -244,11 +177,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     if runner_holder is not None:
         runner_holder["runner"] = runner
     if resume:
-        for stale in remove_partial_writes(run_dir):
-            print(f"removed {stale.name}: a checkpoint write interrupted by a kill")
-        ckpt = latest_checkpoint(run_dir)
-        runner.load(str(ckpt))
-        print(f"resumed from {ckpt} at iteration {runner.current_learning_iteration}")
+        resume_latest(runner, run_dir)
     elif init_from is not None:  # fine-tune: weights only, fresh optimizer and iteration count
         runner.load(str(init_from), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False})
         runner.adapt_normalizers(cfg.num_steps_per_env * env.num_envs)
@@ -256,18 +185,5 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         kept = runner.continue_curriculum(str(init_from))
         print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g}; "
               f"{'its' if kept else 'a fresh'} terrain curriculum)")
-    remaining = cfg.max_iterations - runner.current_learning_iteration
-    runner.logger.bar.n = runner.current_learning_iteration
-    try:
-        if remaining > 0:
-            runner.learn(remaining)
-    except KeyboardInterrupt:
-        path = run_dir / f"model_{runner.current_learning_iteration}.pt"
-        runner.save(str(path))
-        print(f"\ninterrupted: saved {path}")
-        raise
-    finally:
-        runner.logger.bar.close()
-        env.save_curriculum_plots(run_dir)   # curriculum_<type>.png (terrain curriculum only)
-        env.close()
+    learn(runner, env, run_dir, cfg.max_iterations)
     return runner

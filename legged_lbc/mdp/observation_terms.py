@@ -9,6 +9,8 @@ Groups (docs/design.md §5):
     privileged  x_t, what only the simulator knows: terrain heights around each foot, terrain normals, contact
                 forces and states, foot friction, the external push on the base.
     critic      policy (without noise) + privileged.
+    student     the policy terms, as the robot measures them (the same noisy frame as `policy`); the env also
+                keeps the last `EnvConfig.student_history` frames of it (`mdp/history.py`).
 """
 
 from __future__ import annotations
@@ -71,9 +73,13 @@ class ObservationLayout:
     groups: dict[str, tuple[ObsTerm, ...]]
 
     @classmethod
-    def build(cls, num_joints: int, num_feet: int, num_actions: int) -> "ObservationLayout":
+    def build(cls, num_joints: int, num_feet: int, num_actions: int, student: bool = False) -> "ObservationLayout":
+        """The groups; `student`: with the student group (envs that keep a student history)."""
         policy, privileged = policy_terms(num_joints, num_feet, num_actions), privileged_terms(num_feet)
-        return cls({"policy": policy, "privileged": privileged, "critic": policy + privileged})
+        groups = {"policy": policy, "privileged": privileged, "critic": policy + privileged}
+        if student:
+            groups["student"] = policy
+        return cls(groups)
 
     def size(self, group: str) -> int:
         return sum(t.size for t in self.groups[group])

@@ -1,16 +1,15 @@
-"""Hardware proxy: record an actuator-fitting log from any Actuator on a simulated joint test bench.
+"""Test rig: record an actuator-fitting log from any Actuator on a simulated 1-DoF joint test bench.
 
-We have no robot, so a known actuator (the analytic SEA, a delayed PD, or one of the reference nets)
-stands in for the real drive. Each joint drives a 1-DoF link (inertia, viscous damping, gravity load and
-a unilateral "ground" spring that the link makes and breaks contact with), excited by a wide-band
-multi-sine target (default 1–25 Hz, as in Hwangbo et al. 2019). The result is the `.npz` log format that
-`legged_lbc.actuators.network` fits (see its docstring): what the drive was told, what the joint did, and
-the torque it produced, all at the same instants.
+A known actuator (the analytic SEA, a delayed PD, or one of the reference nets) stands in for the drive.
+Each joint drives a 1-DoF link (inertia, viscous damping, gravity load and a unilateral "ground" spring
+that the link makes and breaks contact with), excited by a wide-band multi-sine target (default 1–25 Hz,
+as in Hwangbo et al. 2019). The result is the `.npz` log format that `legged_lbc.actuators.network` fits
+(see its docstring): what the drive was told, what the joint did, and the torque it produced, all at the
+same instants. Logs of the whole simulated robot come from `scripts/collect_actuator_data.py`
+(`legged_lbc.sysid.actuator_logs`); this bench is smaller and faster, for tests of the fitting code.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 
