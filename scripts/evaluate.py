@@ -20,7 +20,13 @@ The episodes keep the policy's training randomization (friction per foot, mass, 
 offsets, observation noise; no random pushes). --nominal evaluates the nominal robot instead (legged_gym's and
 Isaac Lab's play setting): no domain randomization, every terrain tile at its type's mean friction.
 
+Several --policy (teachers and students) and/or several --terrain give one side-by-side table (markdown; --json
+writes every cell's metrics), all policies on the same seeded episodes; --both-protocols evaluates each terrain
+with the training randomization and nominal.
+
 Examples:
+  python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \
+      --terrain stairs:step_height=0.12,step_width=0.3 --terrain flat --both-protocols --markdown table.md
   python scripts/evaluate.py --policy export/anymal_c/teacher_flat.pt --terrain flat --episodes 64 --seconds 10
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain stairs:step_height=0.1,step_width=0.3
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain hills:amplitude=1.0 --push 150
@@ -38,16 +44,19 @@ from pathlib import Path
 
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
+from legged_lbc.eval.compare import compare_policies, markdown_table
 from legged_lbc.eval.evaluation import eval_env_config, evaluate, parse_command
+from legged_lbc.learning.checkpoint import CheckpointError
 from legged_lbc.learning.policy import checkpoint_train_config, load_policy
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", required=True, help="teacher checkpoint (.pt)")
-    parser.add_argument("--terrain", default="flat",
+    parser.add_argument("--policy", required=True, action="append",
+                        help="teacher or student checkpoint (.pt); repeat to compare several side by side")
+    parser.add_argument("--terrain", action="append",
                         help="flat (default, a plane) or a terrain spec TYPE[:key=value,...], "
-                             "e.g. stairs:step_height=0.12,step_width=0.3")
+                             "e.g. stairs:step_height=0.12,step_width=0.3; repeat for several")
     parser.add_argument("--push", type=float, default=0.0, metavar="N",
                         help="lateral force (N) on the base for 5 s mid-episode")
     parser.add_argument("--episodes", type=int, default=64)
@@ -58,24 +67,47 @@ def main(argv: list[str] | None = None) -> int:
                         help="on terrain, do not steer a straight command back to the start heading")
     parser.add_argument("--nominal", action="store_true", help="nominal dynamics: no domain randomization, "
                         "terrain tiles at their mean friction (default: the training randomization, no pushes)")
+    parser.add_argument("--both-protocols", action="store_true",
+                        help="evaluate each terrain with the training randomization and with --nominal")
+    parser.add_argument("--markdown", metavar="MD", help="several policies or terrains: also write the table here")
     parser.add_argument("--json", help="also write the metrics here")
     parser.add_argument("--per-episode", metavar="CSV", help="also write one row per episode here")
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value")
     args = parser.parse_args(argv)
+    terrains = args.terrain or ["flat"]
     try:
-        if args.terrain.strip() != "flat":
-            from legged_lbc.mdp.terrain_stage import parse_terrain
+        for terrain in terrains:
+            if terrain.strip() != "flat":
+                from legged_lbc.mdp.terrain_stage import parse_terrain
 
-            specs, is_curriculum = parse_terrain(args.terrain)
-            if is_curriculum or len(specs) != 1:
-                raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {args.terrain!r}")
+                specs, is_curriculum = parse_terrain(terrain)
+                if is_curriculum or len(specs) != 1:
+                    raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {terrain!r}")
         command = parse_command(args.command)
-        cfg = checkpoint_train_config(args.policy, args.overrides)
-        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain,
-                                        nominal=args.nominal))
-    except (ConfigError, ValueError) as exc:
+        cfgs = [checkpoint_train_config(p, args.overrides) for p in args.policy]
+    except (ConfigError, CheckpointError, ValueError) as exc:
         parser.error(str(exc))
-    policy = load_policy(args.policy, env)
+    protocols = ["randomized", "nominal"] if args.both_protocols else ["nominal" if args.nominal else "randomized"]
+    if len(args.policy) > 1 or len(terrains) > 1 or args.both_protocols:
+        if args.per_episode:
+            parser.error("--per-episode takes one policy on one terrain")
+        report = compare_policies(args.policy, terrains, protocols, args.episodes, args.seconds, args.seed, command,
+                                  args.push, not args.no_heading_hold, args.overrides,
+                                  on_result=lambda t, pr, p, r: print(f"{t} ({pr}) {p}: success {r.success_rate:.3f}",
+                                                                      flush=True))
+        table = markdown_table(report)
+        print(table)
+        if args.markdown:
+            Path(args.markdown).write_text(table)
+        if args.json:
+            Path(args.json).write_text(json.dumps(report, indent=2))
+        return 0
+    try:
+        env = LeggedEnv(eval_env_config(cfgs[0].env, args.episodes, args.seconds, args.seed, terrain=terrains[0],
+                                        nominal=args.nominal))
+        policy = load_policy(args.policy[0], env)
+    except (ConfigError, CheckpointError) as exc:
+        parser.error(str(exc))
     outcome = evaluate(env, policy, args.seconds, command, push=args.push, hold_heading=not args.no_heading_hold)
     env.close()
     result = outcome.as_dict()

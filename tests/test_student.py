@@ -3,13 +3,18 @@ its distillation (loss, who acts), checkpoints and bad input. Tiny envs; the shi
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
 import torch
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.env import LeggedEnv
-from legged_lbc.learning.checkpoint import CheckpointError
+from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, latest_checkpoint
 from legged_lbc.learning.student_training import StudentRunner, load_student_config
 from legged_lbc.mdp.history import ObservationHistory
 
@@ -48,7 +53,6 @@ def test_env_history_holds_the_student_frames_and_restarts_at_resets():
         np.testing.assert_array_equal(win[:, -1], frames[-1])
         start = env.episode_length_buf.numpy() == 0
         assert (win[start] == win[start][:, -1:]).all()        # a fresh episode: all copies of its first frame
-    assert any(d.any() for d in [dones])  or True
     np.testing.assert_array_equal(obs["student"].numpy(), obs["policy"].numpy())   # the noisy o_t
     env.close()
 
@@ -82,3 +86,93 @@ def test_streaming_window_and_sequence_agree_over_a_rollout_with_resets():
         actions, _ = student.act_sequence(seq, starts)
     torch.testing.assert_close(actions.transpose(0, 1), torch.stack(streamed), atol=1e-5, rtol=0)
     env.close()
+
+
+def _rollout(runner: StudentRunner, steps: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """`steps` env steps through the algorithm (as rsl_rl's runner does); (acted, teacher) actions per step."""
+    alg, env = runner.alg, runner.env
+    obs = env.get_observations()
+    out = []
+    with torch.inference_mode():
+        for _ in range(steps):
+            actions = alg.act(obs)
+            out.append((actions.clone(), alg.transition.privileged_actions.clone()))
+            obs, rewards, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rewards, dones, extras)
+    return out
+
+
+def test_dagger_acts_with_the_student_and_bc_with_the_teacher():
+    dagger = _runner(n=4, history=4)
+    for p in dagger.alg.student.encoder.parameters():
+        p.data.normal_(0.0, 0.3)
+    student_window = dagger.alg.student.act_window(torch.from_numpy(dagger.env.observation_history()))[0]
+    steps = _rollout(dagger, 3)
+    torch.testing.assert_close(steps[0][0], student_window.detach(), atol=1e-5, rtol=0)   # β = 0: the student
+    assert all((acted - teacher).abs().max() > 1e-3 for acted, teacher in steps)
+    dagger.env.close()
+    bc = _runner(n=4, history=4, extra=("algorithm.mode=bc",))
+    assert all(torch.equal(acted, teacher) for acted, teacher in _rollout(bc, 3))
+    bc.env.close()
+
+
+def test_distillation_loss_falls_on_a_fixed_batch():
+    runner = _runner(n=6, history=8)
+    for p in runner.alg.student.encoder.parameters():
+        p.data.normal_(0.0, 0.3)
+    _rollout(runner, runner.cfg["num_steps_per_env"])
+    losses = []
+    for _ in range(6):   # the storage keeps the rollout: update on the same batch again and again
+        runner.alg.storage.step = runner.cfg["num_steps_per_env"]
+        losses.append(runner.alg.update())
+    assert losses[-1]["action"] < 0.7 * losses[0]["action"]
+    assert losses[-1]["latent"] < 0.7 * losses[0]["latent"]
+    runner.env.close()
+
+
+def test_teacher_and_student_checkpoints_are_not_interchangeable(tmp_path):
+    runner = _runner(n=2, history=4)
+    runner.save(str(tmp_path / "student.pt"))
+    with pytest.raises(CheckpointError, match="holds a 'student' model, expected a 'teacher' model"):
+        runner.load_teacher(str(tmp_path / "student.pt"))
+    with pytest.raises(CheckpointError, match="holds a 'teacher' model, expected a 'student' model"):
+        runner.load(str(TEACHER))
+    assert Checkpoint.load(tmp_path / "student.pt").kind == "student"
+    runner.env.close()
+
+
+def test_a_teacher_for_other_observations_is_refused_naming_both_sizes():
+    cfg = load_student_config(CONFIG, ["env.num_envs=2", "env.num_threads=1", "model.history=4",
+                                       "env.actions.type=joint_target"])   # o_t of 120, the teacher's is 124
+    env = LeggedEnv(cfg.env)
+    with pytest.raises(Exception, match=r"'policy' of size 124.*gives 120"):
+        StudentRunner(env, cfg, None).load_teacher(str(TEACHER))
+    env.close()
+
+
+SMALL = ["env.num_envs=8", "env.num_threads=1", "num_steps_per_env=8", "save_interval=1", "model.history=8"]
+
+
+def test_sigkill_during_student_training_loses_at_most_one_interval_and_resume_continues(tmp_path):
+    run = tmp_path / "run"
+    script = str(REPO_ROOT / "scripts" / "train_student.py")
+    proc = subprocess.Popen([sys.executable, script, "--run-dir", str(run), *SMALL, "max_iterations=1000"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (run / "model_3.pt").exists():
+            time.sleep(0.2)
+        assert (run / "model_3.pt").exists(), "student training did not write checkpoints"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    last = latest_checkpoint(run)
+    killed_at = Checkpoint.load(last).iteration
+    (run / "model_99.pt.x1y2.tmp").write_bytes(b"half a checkpoint")
+    resume = subprocess.run([sys.executable, script, "--resume", str(run), f"max_iterations={killed_at + 3}"],
+                            capture_output=True, text=True, timeout=300)
+    assert resume.returncode == 0, resume.stderr[-2000:]
+    assert f"resumed from {last}" in resume.stdout
+    assert not list(run.glob("*.tmp"))
+    final = Checkpoint.load(latest_checkpoint(run))
+    assert final.kind == "student" and final.iteration == killed_at + 2

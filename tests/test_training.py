@@ -16,7 +16,7 @@ from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, latest_c
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.learning.policy import load_policy
-from legged_lbc.learning.training import TrainConfig, train
+from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 
 SMALL = ["env.num_envs=16", "num_steps_per_env=8", "save_interval=1"]
 
@@ -79,8 +79,10 @@ def test_bad_checkpoints_are_refused_with_a_reason(tmp_path):
     data["infos"]["model_kind"] = "student"
     kind = tmp_path / "kind.pt"
     torch.save(data, kind)
-    with pytest.raises(CheckpointError, match="holds a 'student' model, expected a 'teacher'"):
+    with pytest.raises(CheckpointError, match="holds a student, but this env has no student group"):
         load_policy(kind, env)
+    with pytest.raises(CheckpointError, match="holds a 'student' model, expected a 'teacher'"):
+        TeacherRunner(env, cfg, None).load(str(kind))
     env.close()
     joint_env = LeggedEnv(_cfg("env.actions.type=joint_target").env)  # policy obs 120 instead of 124
     with pytest.raises(CheckpointError, match=r"'policy' has size 120 in this config but 124"):
