@@ -70,10 +70,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--both-protocols", action="store_true",
                         help="evaluate each terrain with the training randomization and with --nominal")
     parser.add_argument("--markdown", metavar="MD", help="several policies or terrains: also write the table here")
+    parser.add_argument("--suite", metavar="YAML", help="run the evaluation suite (e.g. configs/eval_suite.yaml) for "
+                        "every --policy: report.json, report.md and plots in --out")
+    parser.add_argument("--out", metavar="DIR", help="output folder of --suite")
     parser.add_argument("--json", help="also write the metrics here")
     parser.add_argument("--per-episode", metavar="CSV", help="also write one row per episode here")
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value")
     args = parser.parse_args(argv)
+    if args.suite:
+        from legged_lbc.eval.suite import load_suite, run_suite
+
+        if not args.out:
+            parser.error("--suite needs --out DIR")
+        try:
+            suite = load_suite(args.suite)
+            for p in args.policy:
+                checkpoint_train_config(p)
+        except (ConfigError, CheckpointError) as exc:
+            parser.error(str(exc))
+        run_suite(suite, args.policy, args.out)
+        print(f"wrote {args.out}/report.json, report.md and plots")
+        return 0
     terrains = args.terrain or ["flat"]
     try:
         for terrain in terrains:

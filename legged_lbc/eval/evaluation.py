@@ -15,6 +15,7 @@ Isaac Lab's play configs do: no domain randomization and each terrain tile at it
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import torch
@@ -93,12 +94,17 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
 
 def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, seed: int, terrain: str | None = None,
                         command: tuple[float, float, float] | None = None, push: float = 0.0,
-                        hold_heading: bool = True, nominal: bool = False) -> EvalResult:
+                        hold_heading: bool = True, nominal: bool = False,
+                        adjust: Callable[[EnvConfig], None] | None = None) -> EvalResult:
     """`evaluate` the policy saved at `path` in a fresh evaluation env built from `base` (its training env config,
-    with any overrides) by `eval_env_config`; the env is closed afterwards."""
+    with any overrides) by `eval_env_config`, then changed by `adjust` (e.g. a fixed friction or payload); the
+    env is closed afterwards."""
     from legged_lbc.learning.policy import load_policy
 
-    env = LeggedEnv(eval_env_config(base, episodes, seconds, seed, terrain, nominal))
+    cfg = eval_env_config(base, episodes, seconds, seed, terrain, nominal)
+    if adjust is not None:
+        adjust(cfg)
+    env = LeggedEnv(cfg)
     try:
         return evaluate(env, load_policy(path, env), seconds, command, push=push, hold_heading=hold_heading)
     finally:
