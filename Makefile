@@ -16,8 +16,13 @@ install: $(STAMP)
 test: $(STAMP)
 	MUJOCO_GL=egl $(PY) -m pytest -q tests
 
+# The whole pipeline (flat teacher → rough teacher → student → ONNX → report → video) into one run folder;
+# PRESET=quick runs it at toy scale, FROM=rough_teacher starts from the shipped teacher (see scripts/pipeline.py).
+PRESET ?= default
+FROM ?=
+RUN ?= runs/pipeline_$(PRESET)$(if $(FROM),_from_$(FROM))
 train: $(STAMP)
-	$(PY) scripts/train_teacher.py --config configs/teacher_flat.yaml
+	$(PY) scripts/pipeline.py --run-dir $(RUN) --preset $(PRESET) $(if $(FROM),--from $(FROM))
 
 bench: $(STAMP)
 	$(PY) scripts/benchmark.py sim --num-envs 256

@@ -1,0 +1,163 @@
+"""The whole pipeline in one run folder: flat teacher → rough teacher → DAgger student → ONNX export →
+evaluation report → video (`scripts/pipeline.py`, `make train`).
+
+Each stage is a script run in a subprocess with its log in `<run>/logs/<stage>.log`. A stage whose output
+exists is skipped; an interrupted training stage resumes from its last checkpoint; a failed stage stops the
+pipeline naming its log. `FROM=<stage>` takes that stage's output (and the ones before it) from the shipped
+artifacts in `export/anymal_c/` instead of training them. Presets scale the stages (`quick`: toy scale, to
+check an install or a change end to end in minutes; its policies need not walk).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from legged_lbc import REPO_ROOT
+from legged_lbc.config import ConfigError
+
+SHIPPED = REPO_ROOT / "export" / "anymal_c"
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    output: str
+    """File in the run folder that marks the stage as done."""
+    shipped: str | None = None
+    """The shipped artifact `FROM=` may use instead (under export/anymal_c/)."""
+
+
+STAGES = (
+    Stage("flat_teacher", "flat_teacher.pt", "teacher_flat.pt"),
+    Stage("rough_teacher", "rough_teacher.pt", "teacher_rough.pt"),
+    Stage("student", "student.pt", "student.pt"),
+    Stage("onnx", "student.onnx"),
+    Stage("report", "report/report.md"),
+    Stage("video", "student.mp4"),
+)
+STAGE_NAMES = [s.name for s in STAGES]
+FROM_CHOICES = [s.name for s in STAGES if s.shipped]
+
+
+@dataclass
+class Preset:
+    flat_teacher: list[str] = field(default_factory=list)
+    rough_teacher: list[str] = field(default_factory=list)
+    student: list[str] = field(default_factory=list)
+    suite: str = "configs/eval_suite.yaml"
+    video: list[str] = field(default_factory=lambda: ["--seconds", "10"])
+
+
+PRESETS = {
+    "default": Preset(),
+    "quick": Preset(
+        flat_teacher=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
+        rough_teacher=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
+        student=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
+        suite="configs/eval_suite_quick.yaml", video=["--seconds", "5"]),
+}
+
+
+def _py(script: str, *args: str) -> list[str]:
+    return [sys.executable, str(REPO_ROOT / "scripts" / script), *args]
+
+
+def _latest(run_dir: Path) -> Path | None:
+    from legged_lbc.learning.checkpoint import CheckpointError, latest_checkpoint
+
+    try:
+        return latest_checkpoint(run_dir)
+    except CheckpointError:
+        return None
+
+
+def stage_command(stage: str, run: Path, preset: Preset) -> list[str]:
+    """The command that (re)runs `stage` in `run`; training stages resume where their folder has checkpoints."""
+    train_dir = run / stage
+    if stage in ("flat_teacher", "rough_teacher"):
+        if _latest(train_dir) is not None:
+            return _py("train_teacher.py", "--resume", str(train_dir), *getattr(preset, stage))
+        cfg = "teacher_flat.yaml" if stage == "flat_teacher" else "teacher_rough.yaml"
+        init = [] if stage == "flat_teacher" else ["--init-from", str(run / "flat_teacher.pt")]
+        return _py("train_teacher.py", "--config", str(REPO_ROOT / "configs" / cfg), "--run-dir", str(train_dir),
+                   *init, *getattr(preset, stage))
+    if stage == "student":
+        if _latest(train_dir) is not None:
+            return _py("train_student.py", "--resume", str(train_dir), *preset.student)
+        return _py("train_student.py", "--teacher", str(run / "rough_teacher.pt"), "--config",
+                   str(REPO_ROOT / "configs" / "student_rough.yaml"), "--run-dir", str(train_dir), *preset.student)
+    if stage == "onnx":
+        return _py("export_onnx.py", "--policy", str(run / "student.pt"), "--out", str(run / "student.onnx"))
+    if stage == "report":
+        return _py("evaluate.py", "--suite", str(REPO_ROOT / preset.suite), "--policy", str(run / "rough_teacher.pt"),
+                   "--policy", str(run / "student.pt"), "--out", str(run / "report"))
+    if stage == "video":
+        return _py("play.py", "--policy", str(run / "student.pt"), "--terrain", "stairs:step_height=0.1,step_width=0.3",
+                   "--video", str(run / "student.mp4"), *preset.video)
+    raise ConfigError(f"unknown stage '{stage}'; stages: {STAGE_NAMES}")
+
+
+def _finish_training(stage: str, run: Path) -> None:
+    """Copy the training's last checkpoint to the stage's output (atomically)."""
+    from legged_lbc.learning.checkpoint import Checkpoint, save_checkpoint
+
+    last = _latest(run / stage)
+    if last is None:
+        raise RuntimeError(f"stage {stage}: the training wrote no checkpoint (see {run / 'logs' / (stage + '.log')})")
+    data = {k: v for k, v in Checkpoint.load(last).data.items() if k not in ("optimizer_state_dict", "teacher_state_dict")}
+    save_checkpoint(data, run / f"{stage}.pt")
+
+
+def run_pipeline(run: Path, preset_name: str = "default", start_from: str | None = None,
+                 stop_after: str | None = None) -> dict:
+    """Run (or continue) the pipeline in `run`; returns {stage: {"status", "seconds", "log"}} (also written to
+    `<run>/pipeline.json`)."""
+    if preset_name not in PRESETS:
+        raise ConfigError(f"unknown PRESET '{preset_name}'; valid: {list(PRESETS)}")
+    if start_from is not None and start_from not in FROM_CHOICES:
+        raise ConfigError(f"unknown FROM '{start_from}'; valid: {FROM_CHOICES} (the stages with a shipped artifact)")
+    if stop_after is not None and stop_after not in STAGE_NAMES:
+        raise ConfigError(f"unknown stop stage '{stop_after}'; valid: {STAGE_NAMES}")
+    preset = PRESETS[preset_name]
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "logs").mkdir(exist_ok=True)
+    status_path = run / "pipeline.json"
+    status = json.loads(status_path.read_text()) if status_path.exists() else {}
+    if start_from is not None:   # the shipped artifacts up to and including FROM stand in for training
+        for s in STAGES[:STAGE_NAMES.index(start_from) + 1]:
+            if not (run / s.output).exists():
+                shutil.copyfile(SHIPPED / s.shipped, run / s.output)
+                status[s.name] = {"status": f"shipped ({s.shipped})", "seconds": 0.0}
+    for s in STAGES:
+        if (run / s.output).exists():
+            status.setdefault(s.name, {"status": "done", "seconds": 0.0})
+            print(f"[{s.name}] done: {run / s.output}", flush=True)
+        else:
+            log = run / "logs" / f"{s.name}.log"
+            cmd = stage_command(s.name, run, preset)
+            print(f"[{s.name}] running (log: {log})", flush=True)
+            t0 = time.time()
+            with log.open("a") as f:
+                f.write(f"$ {' '.join(cmd)}\n")
+                f.flush()
+                code = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO_ROOT).returncode
+            seconds = status.get(s.name, {}).get("seconds", 0.0) + time.time() - t0
+            if code != 0:
+                status[s.name] = {"status": f"failed (exit {code})", "seconds": seconds, "log": str(log)}
+                status_path.write_text(json.dumps(status, indent=2))
+                raise RuntimeError(f"stage '{s.name}' failed (exit {code}); see its log {log}")
+            if s.name in ("flat_teacher", "rough_teacher", "student"):
+                _finish_training(s.name, run)
+            status[s.name] = {"status": "done", "seconds": seconds, "log": str(log)}
+            status_path.write_text(json.dumps(status, indent=2))
+            print(f"[{s.name}] done in {seconds:.0f} s", flush=True)
+        if s.name == stop_after:
+            break
+    status_path.write_text(json.dumps(status, indent=2))
+    return status
