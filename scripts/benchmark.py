@@ -1,13 +1,17 @@
 #!/usr/bin/env python
 """Benchmarks, measured side by side in one run.
 
-  sim   environment policy steps/s vs the physics limit (one bare mujoco.rollout call replaying the same
-        controls from the same initial states on the same threads) and their ratio.
-  walk  train a flat-ground teacher from scratch and report the wall time to the walking criterion.
+  sim        environment policy steps/s vs the physics limit (one bare mujoco.rollout call replaying the same
+             controls from the same initial states on the same threads) and their ratio.
+  walk       train a flat-ground teacher from scratch and report the wall time to the walking criterion.
+  inference  per-step latency of an exported ONNX policy on one thread: the network alone (onnxruntime), the
+             deploy runner's whole step (observation + history + network + FTG + IK) and PyTorch's forward
+             pass of the same checkpoint; median and 99th percentile.
 
 Examples:
   python scripts/benchmark.py sim --num-envs 256 --json bench.json
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
+  python scripts/benchmark.py inference --policy export/anymal_c/teacher_rough.onnx --json inference.json
 """
 
 from __future__ import annotations
@@ -88,6 +92,96 @@ def bench_sim(args: argparse.Namespace) -> dict:
     return out
 
 
+def bench_inference(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict:
+    """Latency per policy step [ms] of the ONNX network, the runner's whole step and PyTorch, one thread each,
+    measured in alternating rounds so that background load hits all three alike."""
+    import os
+
+    from legged_lbc.deploy.contract import ContractError, STUDENT
+    from legged_lbc.deploy.export import load_torch_policy, sha256_file
+    from legged_lbc.deploy.runner import PolicyRunner
+    from legged_lbc.learning.checkpoint import CheckpointError
+
+    try:
+        runner = PolicyRunner(args.policy, num_robots=args.batch)
+    except (ContractError, FileNotFoundError) as exc:
+        parser.error(str(exc))
+    meta = runner.meta
+    ckpt = Path(args.checkpoint) if args.checkpoint else Path(args.policy).parent / meta["checkpoint"]
+    if not ckpt.is_file():
+        parser.error(f"the PyTorch checkpoint '{ckpt}' the ONNX file was exported from is not there; pass --checkpoint")
+    if sha256_file(ckpt) != meta["checkpoint_sha256"]:
+        parser.error(f"checkpoint '{ckpt}' is not the one '{args.policy}' was exported from (sha256 differs)")
+    try:
+        policy = load_torch_policy(ckpt)
+    except CheckpointError as exc:
+        parser.error(str(exc))
+    torch.set_num_threads(1)
+    b, rng = args.batch, np.random.default_rng(0)
+    # Readings of a robot trotting in place: default pose + small joint motion, level base, a forward command.
+    q0 = np.tile(runner.default_joint_pos, (b, 1))
+    quat, cmd = np.tile([1.0, 0.0, 0.0, 0.0], (b, 1)), np.tile([0.5, 0.0, 0.0], (b, 1))
+    priv = {}
+    if meta.kind != STUDENT:
+        priv = {"privileged": rng.standard_normal((b, runner.privileged_dim)).astype(np.float32) * 0.1}
+
+    def readings(t: int):
+        return (q0 + 0.05 * np.sin(0.3 * t), np.full((b, 12), 0.1 * np.cos(0.3 * t)), quat,
+                np.zeros((b, 3)), np.zeros((b, 3)), cmd)
+
+    for t in range(max(args.warmup, meta.window)):
+        runner.step(*readings(t), **priv)
+    feeds = {"history": runner.window()} if meta.kind == STUDENT else {"policy": runner.observation, **priv}
+    torch_inputs = [torch.from_numpy(np.ascontiguousarray(feeds[n])) for n in policy.input_names]
+    samples = {"onnx": [], "runner": [], "torch": []}
+    clock = time.perf_counter
+    rounds = max(1, args.rounds)
+    per_round = max(1, args.steps // rounds)
+    step_t = args.warmup
+    with torch.inference_mode():
+        for _ in range(5):
+            policy.module(*torch_inputs)
+        for _ in range(rounds):
+            for _ in range(per_round):
+                t0 = clock()
+                runner.session.run(["actions", "latent"], feeds)
+                samples["onnx"].append(clock() - t0)
+            for _ in range(per_round):
+                r = readings(step_t)
+                step_t += 1
+                t0 = clock()
+                runner.step(*r, **priv)
+                samples["runner"].append(clock() - t0)
+            for _ in range(per_round):
+                t0 = clock()
+                policy.module(*torch_inputs)
+                samples["torch"].append(clock() - t0)
+    out: dict = {}
+    for name, v in samples.items():
+        ms = np.asarray(v) * 1e3
+        out[f"{name}_ms_per_step"] = float(np.median(ms))
+        out[f"{name}_ms_per_step_p99"] = float(np.percentile(ms, 99))
+    out.update({
+        "policy": str(args.policy), "kind": meta.kind, "batch": b, "window": meta.window,
+        "input_shape": list(next(iter(feeds.values())).shape), "steps_per_measure": per_round * rounds,
+        "rounds": rounds, "threads": 1, "load_average_1min": os.getloadavg()[0], "cpu": _cpu_name(),
+        "note": "onnx: InferenceSession.run alone (1 intra-op thread, no spinning); runner: PolicyRunner.step "
+                "(checks, observation, history, network, FTG + IK); torch: the checkpoint's export graph "
+                "(student: act_window) under inference_mode, torch.set_num_threads(1); alternating rounds",
+    })
+    return out
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -110,9 +204,19 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--run-dir", help="keep the run's checkpoints and TensorBoard logs here (default: a temp dir)")
     w.add_argument("--json", help="also write the result here")
     w.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
+    i = sub.add_parser("inference", help="per-step latency of an ONNX policy, its runner and PyTorch (1 thread)")
+    i.add_argument("--policy", required=True, help="an ONNX file from scripts/export_onnx.py")
+    i.add_argument("--checkpoint", help="its PyTorch checkpoint (default: the metadata's file next to the ONNX file)")
+    i.add_argument("--batch", type=int, default=1, help="robots per step")
+    i.add_argument("--steps", type=int, default=3000, help="timed steps of each of the three")
+    i.add_argument("--rounds", type=int, default=6, help="alternating rounds the steps are split into")
+    i.add_argument("--warmup", type=int, default=100, help="runner steps before timing")
+    i.add_argument("--json", help="also write the result here")
     args = parser.parse_args(argv)
     if args.cmd == "sim":
         out = bench_sim(args)
+    elif args.cmd == "inference":
+        out = bench_inference(args, i)
     else:
         from legged_lbc.eval.walk_benchmark import bench_walk
 

@@ -3,12 +3,16 @@ histories of the policy group are kept here."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from legged_lbc.mdp.observation_terms import (JOINT_POS_ERROR_STEPS, JOINT_VEL_HISTORY_STEPS, SCAN_POINTS, SCAN_RADIUS,
                                               ObservationLayout)
-from legged_lbc.sim.state import RobotState
-from legged_lbc.terrain.queries import TerrainQuery, foot_scan_points
+
+if TYPE_CHECKING:   # numpy-only at run time: the deploy runner builds the policy group without MuJoCo
+    from legged_lbc.sim.state import RobotState
+    from legged_lbc.terrain.queries import TerrainQuery
 
 
 class ObservationBuilder:
@@ -37,6 +41,8 @@ class ObservationBuilder:
     def foot_scan(foot_pos_w: np.ndarray, terrain: TerrainQuery) -> tuple[np.ndarray, np.ndarray]:
         """Foot height above the terrain at the scan points around each foot (N, 4 × 9), unclipped, and the
         terrain normals under the feet (N, 4 × 3)."""
+        from legged_lbc.terrain.queries import foot_scan_points
+
         n = foot_pos_w.shape[0]
         pts = foot_scan_points(foot_pos_w[:, :, :2], SCAN_RADIUS, SCAN_POINTS)  # (N, 4, 9, 2)
         h = terrain.height_at(pts.reshape(n, -1, 2)).reshape(n, foot_pos_w.shape[1], -1)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from legged_lbc.sim.math3d import quat_to_matrix, rotate_inverse
-from legged_lbc.sim.robot import Robot
-from legged_lbc.sim.batched import BatchedSim
+
+if TYPE_CHECKING:   # numpy-only at run time: the deploy runner fills a RobotState from sensor readings
+    from legged_lbc.sim.batched import BatchedSim
+    from legged_lbc.sim.robot import Robot
 
 
 def _per_leg(flags: np.ndarray, legs: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
 """The privileged teacher (Lee et al. 2020): privileged x_t → encoder → latent l̄, concatenated with the
-measurable o_t, MLP head → actions. An rsl_rl `MLPModel`, so its PPO and runners train it unchanged."""
+measurable o_t, MLP head → actions. An rsl_rl `MLPModel`, so its PPO and runners train it unchanged;
+`as_onnx` gives the deterministic actor with its encoder for ONNX export (legged_lbc/deploy/export.py)."""
 
 from __future__ import annotations
 
@@ -49,3 +50,29 @@ class TeacherModel(MLPModel):
         """Deterministic action from normalized o_t and a latent (the student reuses this head)."""
         out = self.mlp(torch.cat([proprio_normalized, latent], dim=-1))
         return self.distribution.deterministic_output(out) if self.distribution is not None else out
+
+    def as_onnx(self, verbose: bool = False) -> nn.Module:
+        """The deterministic actor for ONNX export: raw (policy, privileged) → (actions, latent), normalization
+        inside. rsl_rl's `MLPModel.as_onnx` would feed the raw concatenation to the head and drop the encoder."""
+        return _OnnxTeacher(self)
+
+
+class _OnnxTeacher(nn.Module):
+    """Export wrapper of a TeacherModel: the same normalizer, encoder and head (`act_from_latent`)."""
+
+    is_recurrent: bool = False
+    input_names = ["policy", "privileged"]
+    output_names = ["actions", "latent"]
+
+    def __init__(self, model: TeacherModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, policy: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        m = self.model
+        x = m.obs_normalizer(torch.cat([policy, privileged], dim=-1))
+        proprio, latent = x[..., : m.proprio_dim], m.encoder(x[..., m.proprio_dim:])
+        return m.act_from_latent(proprio, latent), latent
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.zeros(1, self.model.proprio_dim), torch.zeros(1, self.model.privileged_dim)
