@@ -166,8 +166,3 @@ def deep_merge(base: dict, extra: dict) -> dict:
     for k, v in extra.items():
         out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
-
-
-def to_dict(cfg: Any) -> dict:
-    """Return a plain dict of a config dataclass (for logging and checkpoints)."""
-    return dataclasses.asdict(cfg)

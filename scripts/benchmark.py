@@ -4,6 +4,9 @@
   sim        environment policy steps/s vs the physics limit (one bare mujoco.rollout call replaying the same
              controls from the same initial states on the same threads) and their ratio.
   walk       train a flat-ground teacher from scratch and report the wall time to the walking criterion.
+  rollout    env steps/s of each --policy driving its own training env (the rough curriculum for the rough teacher
+             and the student), policy inference included, rounds alternating between the policies;
+             --train-iterations N also times N training iterations of each (PPO / distillation).
   inference  per-step latency of an exported ONNX policy on one thread: the network alone (onnxruntime), the
              deploy runner's whole step (observation + history + network + FTG + IK) and PyTorch's forward
              pass of the same checkpoint; median and 99th percentile.
@@ -12,6 +15,8 @@ Examples:
   python scripts/benchmark.py sim --num-envs 256 --json bench.json
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
   python scripts/benchmark.py inference --policy export/anymal_c/teacher_rough.onnx --json inference.json
+  python scripts/benchmark.py rollout --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \
+      --train-iterations 5 --json rollout.json
 """
 
 from __future__ import annotations
@@ -212,9 +217,25 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("--rounds", type=int, default=6, help="alternating rounds the steps are split into")
     i.add_argument("--warmup", type=int, default=100, help="runner steps before timing")
     i.add_argument("--json", help="also write the result here")
+    r = sub.add_parser("rollout", help="rollout steps/s of policies with their inference included (alternating)")
+    r.add_argument("--policy", action="append", required=True, help="teacher or student checkpoint (repeatable)")
+    r.add_argument("--num-envs", type=int, default=256)
+    r.add_argument("--threads", type=int, default=0, help="physics threads (0 = one per core)")
+    r.add_argument("--steps", type=int, default=100, help="policy steps timed per round")
+    r.add_argument("--rounds", type=int, default=5, help="alternating rounds (median reported)")
+    r.add_argument("--warmup", type=int, default=50, help="policy steps before timing")
+    r.add_argument("--train-iterations", type=int, default=0, metavar="N",
+                   help="also time N training iterations of each (PPO for a teacher, distillation for a student)")
+    r.add_argument("--json", help="also write the result here")
     args = parser.parse_args(argv)
     if args.cmd == "sim":
         out = bench_sim(args)
+    elif args.cmd == "rollout":
+        from legged_lbc.eval.rollout_benchmark import rollout_steps_per_s, seconds_per_iteration
+
+        out = rollout_steps_per_s(args.policy, args.num_envs, args.steps, args.rounds, args.warmup, args.threads)
+        if args.train_iterations:
+            out.update(seconds_per_iteration(args.policy, args.train_iterations, args.num_envs))
     elif args.cmd == "inference":
         out = bench_inference(args, i)
     else:
