@@ -1,6 +1,6 @@
 #!/usr/bin/env python
-"""Ship a trained teacher: copy its weights (no optimizer state) to export/, evaluate it, and write the
-provenance file next to it.
+"""Ship a trained teacher or student: copy its weights (no optimizer state; a student without its teacher's
+copy) to export/, evaluate it, and write the provenance file next to it.
 
 Example:
   python scripts/export_policy.py --checkpoint runs/x/model_400.pt --out export/anymal_c/teacher_flat.pt \\
@@ -61,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     lr = ckpt.learning_rate   # where the adaptive schedule was: fine-tuning continues from here
     shipped = ckpt.with_infos(**({"learning_rate": lr} if lr is not None else {}))
     shipped.pop("optimizer_state_dict", None)
+    shipped.pop("teacher_state_dict", None)     # a student runs without its teacher
     out = Path(args.out)
     save_checkpoint(shipped, out)
     cfg = checkpoint_train_config(out)
@@ -93,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     import os
 
     threads = os.cpu_count()
+    ingredients = f"; a weight average of {len(ckpt.ingredients)} checkpoints" if ckpt.ingredients else ""
     metrics = result.as_dict()
     eval_cmd = reproduce("flat")
     section = f"""## {out.name}
@@ -101,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
 - Commit: `{args.commit or _git_commit()}`; seed {cfg.seed}; iteration {ckpt.iteration}
 - Training wall time: {args.wall_s:.0f} s on {_cpu()} ({threads} cores, CPU only, torch {__import__('torch').__version__})
 - Robot {cfg.env.robot}, {cfg.env.num_envs} envs, actuator `{cfg.env.actuator.type}`, actions `{cfg.env.actions.type}`
-- File size: {out.stat().st_size / 1e6:.2f} MB (actor + critic weights, no optimizer state)
+- File size: {out.stat().st_size / 1e6:.2f} MB ({'student weights' if ckpt.kind == 'student' else 'actor + critic weights'}, no optimizer state){ingredients}
 - Evaluation (`{eval_cmd}`): {json.dumps(metrics)}
 - Walking criterion (mean_lin_vel_error < 0.15, mean_yaw_rate_error < 0.25, fall_rate < 0.02) with the training randomization: {'met' if result.walks() else 'NOT met'}
 """
