@@ -27,59 +27,37 @@ def checkpoint_train_config(path: str | Path, overrides: list[str] | None = None
 
 
 def load_policy(path: str | Path, env) -> Policy:
-    """A deterministic policy for `env` from a teacher or student checkpoint, loaded weights-only."""
-    ckpt = Checkpoint.load(path)
-    if ckpt.kind == STUDENT:
-        return _load_student(ckpt, env)
-    return _load_teacher(ckpt, env)
-
-
-def _load_teacher(ckpt: Checkpoint, env) -> Policy:
-    from legged_lbc.learning.training import TrainConfig, rsl_rl_config
-
-    path = ckpt.path
-    obs = env.get_observations()
-    ckpt.check_obs_dims({k: int(v.shape[-1]) for k, v in obs.items()})
-    rl_cfg = rsl_rl_config(load_config(TrainConfig, data=ckpt.config))
-    actor_class, actor_cfg = resolve_class(rl_cfg["actor"])
-    actor = actor_class(obs, rl_cfg["obs_groups"], "actor", env.num_actions, **actor_cfg)
-    try:
-        actor.load_state_dict(ckpt.weights)
-    except RuntimeError as exc:
-        raise CheckpointError(f"checkpoint '{path}' does not match the teacher model: {exc}") from exc
-    actor.eval()
-
-    def policy(o: TensorDict) -> torch.Tensor:
-        with torch.inference_mode():
-            return actor(o)
-
-    policy.model = actor  # type: ignore[attr-defined]
-    return policy
-
-
-def _load_student(ckpt: Checkpoint, env) -> Policy:
-    """The student, run streaming: before each call, envs whose episode just started (episode length 0) get
-    their window re-padded from their first frame."""
+    """A deterministic policy for `env` from a teacher or student checkpoint, loaded weights-only. A student runs
+    streaming: before each call, envs whose episode just started (episode length 0) get their window re-padded
+    from their first frame."""
     from legged_lbc.learning.models.student import StudentModel
     from legged_lbc.learning.student_training import StudentTrainConfig, rsl_rl_student_config
+    from legged_lbc.learning.training import TrainConfig, rsl_rl_config
 
+    ckpt = Checkpoint.load(path)
     obs = env.get_observations()
-    if "student" not in obs.keys():
-        raise CheckpointError(f"checkpoint '{ckpt.path}' holds a student, but this env has no student group; build "
+    if ckpt.kind == STUDENT and "student" not in obs.keys():
+        raise CheckpointError(f"checkpoint '{path}' holds a student, but this env has no student group; build "
                               f"the env from the student's config (checkpoint_train_config) or set env.student_history")
     ckpt.check_obs_dims({k: int(v.shape[-1]) for k, v in obs.items()})
-    rl_cfg = rsl_rl_student_config(load_config(StudentTrainConfig, data=ckpt.config), with_teacher=False)
-    _, student_cfg = resolve_class(rl_cfg["student"])
-    model = StudentModel(obs, rl_cfg["obs_groups"], "student", env.num_actions, **student_cfg)
+    if ckpt.kind == STUDENT:
+        rl_cfg = rsl_rl_student_config(load_config(StudentTrainConfig, data=ckpt.config), with_teacher=False)
+        _, model_cfg = resolve_class(rl_cfg["student"])
+        model = StudentModel(obs, rl_cfg["obs_groups"], "student", env.num_actions, **model_cfg)
+    else:
+        rl_cfg = rsl_rl_config(load_config(TrainConfig, data=ckpt.config))
+        actor_class, model_cfg = resolve_class(rl_cfg["actor"])
+        model = actor_class(obs, rl_cfg["obs_groups"], "actor", env.num_actions, **model_cfg)
     try:
         model.load_state_dict(ckpt.weights)
     except RuntimeError as exc:
-        raise CheckpointError(f"checkpoint '{ckpt.path}' does not match the student model: {exc}") from exc
+        raise CheckpointError(f"checkpoint '{path}' does not match the {ckpt.kind} model: {exc}") from exc
     model.eval()
 
     def policy(o: TensorDict) -> torch.Tensor:
         with torch.inference_mode():
-            model.reset(env.episode_length_buf == 0)
+            if ckpt.kind == STUDENT:
+                model.reset(env.episode_length_buf == 0)
             return model(o)
 
     policy.model = model  # type: ignore[attr-defined]

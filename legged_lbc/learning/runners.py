@@ -14,7 +14,10 @@ import torch
 from rsl_rl.utils.logger import Logger
 from tqdm import tqdm
 
-from legged_lbc.learning.checkpoint import latest_checkpoint, remove_partial_writes
+from dataclasses import asdict
+
+from legged_lbc.learning.checkpoint import (Checkpoint, CheckpointError, latest_checkpoint, make_infos,
+                                           remove_partial_writes, save_checkpoint)
 from legged_lbc.sim.batched import default_num_threads
 
 
@@ -90,6 +93,44 @@ def update_on_all_cores(alg) -> None:
             torch.set_num_threads(1)
 
     alg.update = update_with_all_cores
+
+
+class CheckpointedRunner:
+    """Mixin for rsl_rl's runners: atomic checkpoints that carry the training config and the schema's infos
+    (`learning/checkpoint.py`), and loading that checks the model kind and the observation sizes first."""
+
+    MODEL_KIND: str
+    train_cfg: object
+
+    def obs_dims(self) -> dict[str, int]:
+        return {k: int(v.shape[-1]) for k, v in self.env.get_observations().items()}
+
+    def checkpoint_infos(self) -> dict:
+        """Extra infos of this runner's checkpoints (schema keys)."""
+        return {}
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = make_infos(self.MODEL_KIND, self.obs_dims(), self.env.num_actions, asdict(self.train_cfg),
+                                    self.env.curriculum_state(), **self.checkpoint_infos(), **(infos or {}))
+        save_checkpoint(saved, path)
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
+             map_location: str | None = None) -> dict:
+        """Load a checkpoint of this runner's kind; a resume (the iteration is loaded) continues the iteration
+        count and the terrain curriculum."""
+        ckpt = Checkpoint.load(path).require_kind(self.MODEL_KIND)
+        ckpt.check_obs_dims(self.obs_dims())
+        try:
+            resumed = self.alg.load(ckpt.data, load_cfg, strict)
+        except RuntimeError as exc:
+            raise CheckpointError(f"checkpoint '{path}' does not match the model of this config: {exc}") from exc
+        if resumed:
+            self.current_learning_iteration = ckpt.iteration + 1
+            if ckpt.curriculum:
+                self.env.load_curriculum_state(ckpt.curriculum)
+        return ckpt.infos
 
 
 def resume_latest(runner, run_dir: Path) -> None:

@@ -16,9 +16,10 @@ from rsl_rl.runners import DistillationRunner
 from legged_lbc.config import ConfigError, deep_merge, load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.learning.checkpoint import STUDENT, TEACHER, Checkpoint, CheckpointError, make_infos, save_checkpoint
+from legged_lbc.learning.checkpoint import STUDENT, TEACHER, Checkpoint, CheckpointError
 from legged_lbc.learning.distillation import MODES
-from legged_lbc.learning.runners import attach_progress_logger, learn, resume_latest, seed_everything, update_on_all_cores
+from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
+                                         seed_everything, update_on_all_cores)
 from legged_lbc.learning.training import TrainConfig, rsl_rl_config
 
 
@@ -142,7 +143,7 @@ def _postfix(s: dict) -> dict:
             "vel_err": f"{s.get('/tracking/lin_vel_error', float('nan')):.2f}"}
 
 
-class StudentRunner(DistillationRunner):
+class StudentRunner(CheckpointedRunner, DistillationRunner):
     """DistillationRunner with atomic checkpoints carrying the config, weights-only loading and the teacher check."""
 
     MODEL_KIND = STUDENT
@@ -155,8 +156,8 @@ class StudentRunner(DistillationRunner):
         update_on_all_cores(self.alg)
         self.alg.history_source = lambda: torch.from_numpy(env.observation_history())
 
-    def obs_dims(self) -> dict[str, int]:
-        return {k: int(v.shape[-1]) for k, v in self.env.get_observations().items()}
+    def checkpoint_infos(self) -> dict:
+        return {"teacher": self.train_cfg.teacher}
 
     def load_teacher(self, path: str) -> None:
         """Load the teacher (a teacher checkpoint whose groups fit this env) and start the student's head and
@@ -174,26 +175,13 @@ class StudentRunner(DistillationRunner):
             raise CheckpointError(f"teacher '{path}' does not match the teacher model of its config: {exc}") from exc
         self.alg.student.init_from_teacher(self.alg.teacher)
 
-    def save(self, path: str, infos: dict | None = None) -> None:
-        saved = self.alg.save()
-        saved["iter"] = self.current_learning_iteration
-        saved["infos"] = make_infos(self.MODEL_KIND, self.obs_dims(), self.env.num_actions, asdict(self.train_cfg),
-                                    self.env.curriculum_state(), teacher=self.train_cfg.teacher, **(infos or {}))
-        save_checkpoint(saved, path)
-
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
-        ckpt = Checkpoint.load(path).require_kind(self.MODEL_KIND)
-        ckpt.check_obs_dims(self.obs_dims())
-        try:
-            self.alg.load(ckpt.data, load_cfg or {"student": True, "teacher": True, "optimizer": True}, strict)
-        except RuntimeError as exc:
-            raise CheckpointError(f"checkpoint '{path}' does not match the student model of this config: {exc}") from exc
-        self.alg.num_updates = ckpt.iteration + 1
-        self.current_learning_iteration = ckpt.iteration + 1
-        if ckpt.curriculum:
-            self.env.load_curriculum_state(ckpt.curriculum)
-        return ckpt.infos
+        """Resume: the student, its frozen teacher copy, the optimizer and the iteration count (β's schedule)."""
+        infos = super().load(path, load_cfg or {"student": True, "teacher": True, "optimizer": True,
+                                                "iteration": True}, strict)
+        self.alg.num_updates = self.current_learning_iteration
+        return infos
 
 
 def train_student(cfg: StudentTrainConfig, run_dir: Path, resume: bool = False,

@@ -10,9 +10,9 @@ from typing import Callable
 from rsl_rl.modules import EmpiricalNormalization
 from rsl_rl.runners import OnPolicyRunner
 
-from legged_lbc.learning.checkpoint import TEACHER, Checkpoint, make_infos, save_checkpoint
-from legged_lbc.learning.runners import (attach_progress_logger, learn, resume_latest, seed_everything,
-                                         update_on_all_cores)
+from legged_lbc.learning.checkpoint import TEACHER, Checkpoint
+from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
+                                         seed_everything, update_on_all_cores)
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
@@ -82,7 +82,7 @@ FINETUNE_LEARNING_RATE = 5e-5
 schedule settles on a trained teacher (4e-5 to 1.3e-4 with 256 envs x 24 steps, measured)."""
 
 
-class TeacherRunner(OnPolicyRunner):
+class TeacherRunner(CheckpointedRunner, OnPolicyRunner):
     """OnPolicyRunner with atomic checkpoints that carry the config, and weights-only loading."""
 
     MODEL_KIND = TEACHER
@@ -94,30 +94,6 @@ class TeacherRunner(OnPolicyRunner):
 
         attach_progress_logger(self, env, asdict(cfg), cfg.max_iterations, on_iteration)
         update_on_all_cores(self.alg)
-
-    def obs_dims(self) -> dict[str, int]:
-        return {k: int(v.shape[-1]) for k, v in self.env.get_observations().items()}
-
-    def save(self, path: str, infos: dict | None = None) -> None:
-        saved = self.alg.save()
-        saved["iter"] = self.current_learning_iteration
-        saved["infos"] = make_infos(self.MODEL_KIND, self.obs_dims(), self.env.num_actions, asdict(self.train_cfg),
-                                    self.env.curriculum_state(), **(infos or {}))
-        save_checkpoint(saved, path)
-
-    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
-             map_location: str | None = None) -> dict:
-        ckpt = Checkpoint.load(path).require_kind(self.MODEL_KIND)
-        ckpt.check_obs_dims(self.obs_dims())
-        try:
-            load_iteration = self.alg.load(ckpt.data, load_cfg, strict)
-        except RuntimeError as exc:
-            raise RuntimeError(f"checkpoint '{path}' does not match the model of this config: {exc}") from exc
-        if load_iteration:             # a resume: the curriculum continues where it was
-            self.current_learning_iteration = ckpt.iteration + 1
-            if ckpt.curriculum:
-                self.env.load_curriculum_state(ckpt.curriculum)
-        return ckpt.infos
 
     def continue_curriculum(self, path: str) -> bool:
         """Fine-tuning: take over the checkpoint's terrain curriculum if it ran the same terrain types, in any
