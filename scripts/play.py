@@ -1,5 +1,10 @@
 #!/usr/bin/env python
-"""Play a policy headless and write an H.264 MP4 with a camera that tracks the robot.
+"""Play a policy headless and write an H.264 MP4 with a camera that follows the robot.
+
+The video shows the robot's real meshes (where its package ships them; `--primitives` for the collision
+shapes), heightfield terrain shaded by height with dark step edges, and the commanded (green) vs measured
+(blue) base velocity as arrows and text (`--no-overlay` to hide). It prints the evaluation metrics as JSON,
+with `video_stats` (frames, fps, render time per frame). Rendering: legged_lbc/eval/video.py.
 
 Examples:
   MUJOCO_GL=egl python scripts/play.py --policy export/anymal_c/teacher_flat.pt --seconds 10 \\
@@ -17,15 +22,14 @@ import argparse
 import json
 import os
 import sys
+import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-
-import imageio.v2 as imageio  # noqa: E402
-import mujoco  # noqa: E402
 
 from legged_lbc.config import ConfigError  # noqa: E402
 from legged_lbc.env import LeggedEnv  # noqa: E402
 from legged_lbc.eval.evaluation import eval_env_config, evaluate, parse_command  # noqa: E402
+from legged_lbc.eval.video import EnvRenderer, VideoWriter  # noqa: E402
 from legged_lbc.learning.policy import checkpoint_train_config, load_policy  # noqa: E402
 from legged_lbc.mdp.terrain_stage import parse_terrain  # noqa: E402
 
@@ -46,6 +50,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nominal", action="store_true", help="nominal dynamics (as evaluate.py --nominal)")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--fps", type=float, help="video frame rate (default: one frame per policy step, 50 fps); "
+                        "lower rates film every k-th step (25: half the rendering time)")
+    parser.add_argument("--primitives", action="store_true", help="show the robot's collision primitives "
+                        "instead of its meshes")
+    parser.add_argument("--no-overlay", action="store_true", help="no velocity arrows and text")
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value (as in evaluate.py)")
     args = parser.parse_args(argv)
     try:
@@ -53,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
             specs, is_curriculum = parse_terrain(args.terrain)
             if is_curriculum or len(specs) != 1:
                 raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {args.terrain!r}")
+        if args.fps is not None and args.fps <= 0:
+            raise ConfigError(f"--fps must be positive, got {args.fps}")
         if not 0 <= args.episode < args.episodes:
             raise ConfigError(f"--episode must be in [0, --episodes) = [0, {args.episodes}), got {args.episode}")
         cfg = checkpoint_train_config(args.policy, args.overrides)
@@ -62,32 +73,39 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     policy = load_policy(args.policy, env)
     k = args.episode
-    model, data = env.sim.models[k], env.sim.datas[k]
-    renderer = mujoco.Renderer(model, args.height, args.width)
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    cam.trackbodyid = model.body(env.robot.cfg.base_body).id
-    cam.distance, cam.elevation, cam.azimuth = 2.5, -20.0, 120.0
-    fps = round(1.0 / env.dt)
-    writer = imageio.get_writer(args.video, fps=fps, codec="libx264", quality=7, macro_block_size=8)
-
-    shown_tile: list = [None]
+    # Filmed from a render model of env k (robot meshes, shaded terrain, velocity overlay): the env's own
+    # models are not touched, so the rollouts are those of evaluate.py.
+    policy_fps = 1.0 / env.dt
+    stride = max(1, round(policy_fps / args.fps)) if args.fps else 1
+    fps = policy_fps / stride
+    renderer = EnvRenderer(env, k, args.width, args.height, meshes=not args.primitives, overlay=not args.no_overlay,
+                           frame_dt=stride * env.dt)
+    writer = VideoWriter(args.video, fps=fps)
+    steps, render_s = [0], [0.0]
 
     def frame(e: LeggedEnv) -> None:
-        e.sim.sync([k])      # the batch state into env k's MjData
-        tile = e.terrain_stage.tiles[k] if e.terrain_stage.heightfield else None
-        if tile is not shown_tile[0]:   # a new heightfield tile (reset): upload it to the GPU
-            mujoco.mjr_uploadHField(model, renderer._mjr_context, e.terrain_stage.hfield_id)
-            shown_tile[0] = tile
-        renderer.update_scene(data, cam)
-        writer.append_data(renderer.render())
+        steps[0] += 1
+        if (steps[0] - 1) % stride:
+            return
+        t0 = time.perf_counter()
+        image = renderer.render()
+        render_s[0] += time.perf_counter() - t0
+        writer.append(image)
 
+    t_start = time.perf_counter()
     result = evaluate(env, policy, args.seconds, parse_command(args.command), on_step=frame)
+    wall = time.perf_counter() - t_start
     writer.close()
     renderer.close()
     env.close()
+    n = writer.frames
+    video = {"frames": n, "fps": round(fps, 3), "width": args.width, "height": args.height,
+             "robot_meshes": renderer.num_mesh_geoms > 0,
+             "render_ms_per_frame": round(1e3 * render_s[0] / max(n, 1), 2),
+             "frames_per_second": round(n / max(wall, 1e-9), 2)}   # all in: physics, policy, render, encode
     filmed = {name: values[k] for name, values in result.per_episode.items()}
-    print(json.dumps({"video": args.video, "episode": k, "filmed_episode": filmed, **result.as_dict()}, indent=2))
+    print(json.dumps({"video": args.video, "episode": k, "filmed_episode": filmed, "video_stats": video,
+                      **result.as_dict()}, indent=2))
     return 0
 
 

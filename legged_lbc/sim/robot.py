@@ -201,12 +201,30 @@ def build_spec(cfg: RobotConfig, sim: SimConfig, with_floor: bool = True) -> muj
 
 
 def _add_visual_style(spec: mujoco.MjSpec) -> None:
-    """Colours for rendering only (no effect on physics): a checker floor material, grey base, orange legs."""
+    """Rendering settings only (no effect on physics): a soft checker floor material with 1 m lines, a sky,
+    lights, grey base, orange legs; and what keeps a 640x480 frame cheap on software EGL (llvmpipe).
+
+    Measured with mujoco.Renderer at 640x480 on the 2-core CPU's llvmpipe, beside a training run (ms per
+    frame, flat / stairs): the former style (4x multisampling, floor reflectance 0.1, a shadow-casting sun with
+    a 4096² map) 197 / 135; without multisampling 121 / 85; without the shadow 77 / 49; with a 1024² map
+    136 / 106; without reflection 165 / 138; without all three 19 / 22 (Menagerie's ANYmal C, no floor: 8).
+    Shadows and MSAA are whole extra passes over every pixel (and over the heightfield's 51k triangles) on a
+    software rasterizer, so: no multisampling, no reflection, no shadows."""
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.shadowsize = 1024          # used only where a renderer turns shadows back on
+    spec.default.light.castshadow = False          # lights added after this (build_spec's sun) cast none
+    spec.default.light.diffuse = [0.6, 0.6, 0.6]
+    spec.default.light.specular = [0.1, 0.1, 0.1]
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
+    spec.visual.headlight.specular = [0.05, 0.05, 0.05]
     spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-                     rgb1=[0.2, 0.3, 0.4], rgb2=[0.1, 0.15, 0.2], width=512, height=512)
-    spec.add_material(name="grid", textures=["", "grid"], texrepeat=[1, 1], texuniform=True, reflectance=0.1)
+                     rgb1=[0.62, 0.64, 0.66], rgb2=[0.53, 0.55, 0.58], mark=mujoco.mjtMark.mjMARK_EDGE,
+                     markrgb=[0.78, 0.8, 0.82], width=256, height=256)
+    spec.add_material(name="grid", textures=["", "grid"], texrepeat=[1, 1], texuniform=True, reflectance=0.0,
+                      specular=0.1, shininess=0.1)
     spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-                     rgb1=[0.45, 0.6, 0.8], rgb2=[0.05, 0.05, 0.1], width=256, height=256)
+                     rgb1=[0.55, 0.7, 0.9], rgb2=[0.92, 0.94, 0.97], width=128, height=128)
     for geom in [g for b in spec.bodies for g in b.geoms]:
         if geom.name.startswith("base"):
             geom.rgba = [0.25, 0.25, 0.28, 1.0]
