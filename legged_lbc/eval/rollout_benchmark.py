@@ -6,7 +6,6 @@ iteration (PPO for a teacher, distillation for a student) of each, alternating t
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -51,19 +50,18 @@ def rollout_steps_per_s(paths: list[str], num_envs: int = 256, steps: int = 100,
 def seconds_per_iteration(paths: list[str], iterations: int = 5, num_envs: int = 256) -> dict:
     """Median wall seconds of one training iteration (rollout + update) for each checkpoint's own training:
     PPO fine-tuning for a teacher, distillation for a student (from its teacher), alternating."""
-    import tempfile
-
-    from legged_lbc.learning.student_training import StudentRunner
+    from legged_lbc.learning.student_training import StudentRunner, teacher_path
     from legged_lbc.learning.training import TeacherRunner
 
     runners = {}
-    tmp = Path(tempfile.mkdtemp())
     for p in paths:
         cfg = checkpoint_train_config(p, [f"env.num_envs={num_envs}"])
         env = LeggedEnv(cfg.env)
-        if Checkpoint.load(p).kind == STUDENT:
+        ckpt = Checkpoint.load(p)
+        if ckpt.kind == STUDENT:      # its teacher from the config (shipped students carry no teacher copy)
             runner = StudentRunner(env, cfg, None)
-            runner.load(p)
+            runner.load_teacher(str(teacher_path(cfg)))
+            runner.alg.student.load_state_dict(ckpt.weights)
         else:
             runner = TeacherRunner(env, cfg, None)
             runner.load(p, load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False})
@@ -77,6 +75,5 @@ def seconds_per_iteration(paths: list[str], iterations: int = 5, num_envs: int =
     for runner in runners.values():
         runner.logger.bar.close()
         runner.env.close()
-    del tmp
     return {"seconds_per_iteration": {p: float(np.median(v[1:] or v)) for p, v in times.items()},
             "iterations_timed": iterations}
