@@ -49,3 +49,27 @@ def test_shipped_rough_teacher_nominal_hills_and_flat():
     assert hills.nominal and hills.success_rate >= 0.8 and hills.mean_progress_m > 3.0
     flat = evaluate_checkpoint(ROUGH_TEACHER, cfg, 16, 10.0, seed=5, terrain="flat", nominal=True)
     assert flat.walks(), flat.as_dict()
+
+
+def test_shipped_flat_teacher_stands_still_on_a_zero_command():
+    """Zero command: the FTG stops stepping after 0.5 s and the robot stands: no fall, and once it has settled
+    (after 2 s: episodes start with a random base velocity) the base moves less than 10 cm in 8 s (measured: at
+    most 7.6 cm, a slow creep of the standing pose, 8 episodes, seed 5)."""
+    import numpy as np
+
+    from legged_lbc.env import LeggedEnv
+    from legged_lbc.eval.evaluation import eval_env_config, evaluate
+    from legged_lbc.learning.policy import load_policy
+
+    env = LeggedEnv(eval_env_config(checkpoint_train_config(TEACHER).env, 8, 10.0, seed=5))
+    try:
+        policy = load_policy(TEACHER, env)
+        positions = []
+        result = evaluate(env, policy, 10.0, command=(0.0, 0.0, 0.0),
+                          on_step=lambda e: positions.append(e.state.base_pos[:, :2].copy()))
+        drift = np.linalg.norm(positions[-1] - positions[100], axis=1)
+        assert result.fall_rate == 0.0
+        assert drift.max() < 0.10, drift
+        assert (env.actions_stage.ftg.base_freq == 0).all()      # stopped stepping
+    finally:
+        env.close()
