@@ -70,9 +70,9 @@ class LeggedEnv(VecEnv):
         if self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
         self.obs_layout = ObservationLayout.build(self.robot.num_joints, self.robot.num_feet, self.num_actions,
-                                                  student=cfg.student_history > 0)
+                                                  student=cfg.student_history is not None)
         self.history = (ObservationHistory(n, cfg.student_history + 1, self.obs_layout.size("student"))
-                        if cfg.student_history > 0 else None)
+                        if cfg.student_history is not None else None)
         """The student group's last `student_history` + 1 frames per env (None without a student group)."""
         self.obs_builder = ObservationBuilder(n, self.robot.default_joint_pos, self.obs_layout)
         self.rewards = RewardTerms(cfg.rewards, self.dt)

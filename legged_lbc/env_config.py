@@ -121,16 +121,16 @@ class EnvConfig:
     """Evaluation layout: unfixed categorical terrain parameters alternate over envs (stairs half up, half down)."""
     terrain_nominal_friction: bool = False
     """Every tile's ground friction at its type's mean (nominal-dynamics evaluations); False: drawn per tile."""
-    student_history: int = 0
+    student_history: int | None = None
     """Past policy steps of the `student` observation group kept per env (the student's window is this + 1 frames,
-    e.g. 100: 2 s at 50 Hz); 0: no `student` group (teacher training)."""
+    e.g. 100: 2 s at 50 Hz; 0: the current frame only); None: no `student` group (teacher training)."""
 
     def validate(self) -> None:
         if self.num_envs < 1:
             raise ConfigError(f"env.num_envs must be >= 1, got {self.num_envs}")
         if self.decimation < 1:
             raise ConfigError(f"env.decimation must be >= 1, got {self.decimation}")
-        if self.student_history < 0:
+        if self.student_history is not None and self.student_history < 0:
             raise ConfigError(f"env.student_history must be >= 0, got {self.student_history}")
 
     @property

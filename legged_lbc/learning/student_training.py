@@ -97,7 +97,7 @@ def load_student_config(path: str | Path | None, overrides: list[str] | None = N
             "latent_dim": teacher_cfg.model.latent_dim}
     data = deep_merge({"env": asdict(teacher_cfg.env), "model": head}, data)
     cfg = load_config(StudentTrainConfig, data={**data, "teacher": teacher_path}, overrides=overrides)
-    if cfg.env.student_history not in (0, cfg.model.history):
+    if cfg.env.student_history not in (None, cfg.model.history):
         raise ConfigError(f"env.student_history ({cfg.env.student_history}) differs from model.history "
                           f"({cfg.model.history}); set model.history only, the env follows it")
     cfg.env.student_history = cfg.model.history
