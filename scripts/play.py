@@ -6,11 +6,20 @@ shapes), heightfield terrain shaded by height with dark step edges, and the comm
 (blue) base velocity as arrows and text (`--no-overlay` to hide). It prints the evaluation metrics as JSON,
 with `video_stats` (frames, fps, render time per frame). Rendering: legged_lbc/eval/video.py.
 
+A checkpoint (.pt) plays in the training env, as evaluate.py runs it. An exported policy (.onnx) plays through
+the deploy runner (legged_lbc/deploy/runner.py), as sim2sim.py runs it: in our own model of the robot, or with
+--mjcf FILE in another MuJoCo model of it (e.g. MuJoCo Menagerie's ANYmal C), driven by our actuator model and
+shown with its own collision geoms; always nominal dynamics (no randomization; overrides do not apply).
+
 Examples:
   MUJOCO_GL=egl python scripts/play.py --policy export/anymal_c/teacher_flat.pt --seconds 10 \\
       --video walk.mp4 --command 0.6,0,0
   python scripts/play.py --policy export/anymal_c/teacher_rough.pt --terrain stairs:step_height=0.12 \\
       --video stairs.mp4
+  # the deployed network in Menagerie's ANYmal C (sim-to-sim), and in our model
+  python scripts/play.py --policy export/anymal_c/student.onnx \\
+      --mjcf ../shared/reference/menagerie_anymal_c/anymal_c.xml --command 0.6,0,0 --video menagerie.mp4
+  python scripts/play.py --policy export/anymal_c/student.onnx --command 0.6,0,0 --video ours.mp4
   # film episode 34 of `evaluate.py --terrain T --episodes 64 --seed 7` (a failure in its --per-episode CSV)
   python scripts/play.py --policy export/anymal_c/teacher_rough.pt --terrain T --episodes 64 --seed 7 \\
       --episode 34 --video ep34.mp4    # T = hills:amplitude=1.0,roughness=0.03,frequency=0.6
@@ -30,13 +39,15 @@ from legged_lbc.config import ConfigError  # noqa: E402
 from legged_lbc.env import LeggedEnv  # noqa: E402
 from legged_lbc.eval.evaluation import eval_env_config, evaluate, parse_command  # noqa: E402
 from legged_lbc.eval.video import EnvRenderer, VideoWriter  # noqa: E402
-from legged_lbc.learning.policy import checkpoint_train_config, load_policy  # noqa: E402
 from legged_lbc.mdp.terrain_stage import parse_terrain  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", required=True, help="teacher checkpoint (.pt)")
+    parser.add_argument("--policy", required=True, help="teacher or student checkpoint (.pt), or an exported "
+                        "policy (.onnx: through the deploy runner)")
+    parser.add_argument("--mjcf", help="with an .onnx policy: play in this MuJoCo model of the robot (MJCF file; "
+                        "default: our own model)")
     parser.add_argument("--terrain", default="flat", help="flat or one terrain spec TYPE[:key=value,...] "
                         "(as in evaluate.py; on terrain the default command is 0.6 m/s forward)")
     parser.add_argument("--seconds", type=float, default=10.0)
@@ -66,12 +77,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--fps must be positive, got {args.fps}")
         if not 0 <= args.episode < args.episodes:
             raise ConfigError(f"--episode must be in [0, --episodes) = [0, {args.episodes}), got {args.episode}")
-        cfg = checkpoint_train_config(args.policy, args.overrides)
-        env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain,
-                                        nominal=args.nominal))
-    except (ConfigError, ValueError) as exc:
+        env, policy = _make_env(args)
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
         parser.error(str(exc))
-    policy = load_policy(args.policy, env)
     k = args.episode
     # Filmed from a render model of env k (robot meshes, shaded terrain, velocity overlay): the env's own
     # models are not touched, so the rollouts are those of evaluate.py.
@@ -83,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     writer = VideoWriter(args.video, fps=fps)
     steps, render_s = [0], [0.0]
 
-    def frame(e: LeggedEnv) -> None:
+    def frame(e) -> None:
         steps[0] += 1
         if (steps[0] - 1) % stride:
             return
@@ -104,9 +112,34 @@ def main(argv: list[str] | None = None) -> int:
              "render_ms_per_frame": round(1e3 * render_s[0] / max(n, 1), 2),
              "frames_per_second": round(n / max(wall, 1e-9), 2)}   # all in: physics, policy, render, encode
     filmed = {name: values[k] for name, values in result.per_episode.items()}
-    print(json.dumps({"video": args.video, "episode": k, "filmed_episode": filmed, "video_stats": video,
-                      **result.as_dict()}, indent=2))
+    out = {"video": args.video, "episode": k, "filmed_episode": filmed, "video_stats": video, **result.as_dict()}
+    model = getattr(env.robot, "info", None)     # a Sim2SimEnv's model facts (frame fit, timestep, mass, ...)
+    if model is not None:
+        out["model"] = model
+    print(json.dumps(out, indent=2))
     return 0
+
+
+def _make_env(args):
+    """(env, policy): the training env and the checkpoint's policy, or for an .onnx file a `Sim2SimEnv` in our
+    model or --mjcf's and the runner."""
+    if args.policy.endswith(".onnx"):
+        from legged_lbc.eval.sim2sim import OURS, Sim2SimEnv
+
+        if args.overrides:
+            raise ConfigError(f"an .onnx policy plays with nominal dynamics and no env config: overrides "
+                              f"{args.overrides} are for .pt checkpoints")
+        env = Sim2SimEnv(args.policy, args.mjcf or OURS, args.episodes, args.terrain, args.seed)
+        return env, env.policy()
+    if args.mjcf:
+        raise ConfigError("--mjcf needs an exported policy (.onnx): export the checkpoint first with "
+                          "scripts/export_onnx.py --policy CKPT --out policy.onnx")
+    from legged_lbc.learning.policy import checkpoint_train_config, load_policy
+
+    cfg = checkpoint_train_config(args.policy, args.overrides)
+    env = LeggedEnv(eval_env_config(cfg.env, args.episodes, args.seconds, args.seed, terrain=args.terrain,
+                                    nominal=args.nominal))
+    return env, load_policy(args.policy, env)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Videos (legged_lbc/eval/video.py, scripts/play.py): the MP4, the render model (robot meshes, terrain
+"""Videos (legged_lbc/eval/video*.py, scripts/play.py): the MP4, the render model (robot meshes, terrain
 texture, overlay) and that the rendering settings leave the physics untouched."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import torch
 from legged_lbc import REPO_ROOT
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.eval import video
+from legged_lbc.eval import video, video_meshes, video_scenery
 from legged_lbc.sim import robot as robot_module
 from legged_lbc.terrain.generators import Heightfield
 
@@ -80,7 +80,7 @@ def test_render_model_follows_the_env_with_visual_only_meshes(stairs_env):
             robot_meshes = [g for g in meshes if m.body(m.geom_bodyid[g]).name != "sky_dome"]
             assert len(robot_meshes) == r.num_mesh_geoms
             assert not m.geom_contype[meshes].any() and not m.geom_conaffinity[meshes].any()
-            assert (m.geom_group[robot_meshes] == video.MESH_GROUP).all()
+            assert (m.geom_group[robot_meshes] == video_meshes.MESH_GROUP).all()
         h = r.hfield_id
         assert np.array_equal(m.hfield_data, em.hfield_data)
         assert np.array_equal(m.hfield_size[h], em.hfield_size[env.terrain_stage.hfield_id])
@@ -101,12 +101,12 @@ def test_collada_conversion_is_cached(tmp_path):
     pytest.importorskip("collada")
     from legged_lbc.sim.assets import find_urdf
 
-    visuals = video.urdf_visual_meshes(find_urdf("anymal_c_simple_description/urdf/anymal.urdf"))
+    visuals = video_meshes.urdf_visual_meshes(find_urdf("anymal_c_simple_description/urdf/anymal.urdf"))
     foot = next(v for v in visuals if v.file.name == "foot.dae")
-    parts = video.convert_mesh(foot.file, tmp_path)
+    parts = video_meshes.convert_mesh(foot.file, tmp_path)
     assert parts and all(p.obj.is_file() for p in parts) and any(p.texture is not None for p in parts)
     stamp = parts[0].obj.stat().st_mtime_ns
-    assert video.convert_mesh(foot.file, tmp_path)[0].obj.stat().st_mtime_ns == stamp
+    assert video_meshes.convert_mesh(foot.file, tmp_path)[0].obj.stat().st_mtime_ns == stamp
     spec = mujoco.MjSpec()
     spec.add_mesh(name="foot", file=str(parts[0].obj))
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="foot")
@@ -121,14 +121,14 @@ def test_terrain_texture_shades_height_and_darkens_step_edges():
     heights = np.tile(np.where(xs > 0.5, 0.3, 0.0), (n, 1))   # one 0.3 m step up between x = 0.5 and 0.55
     hf = Heightfield(heights=heights, cell_size=0.05, origin=np.array([-1.0, -1.0]), spawn_xy=np.zeros(2),
                      spawn_z=0.0)
-    img = video.terrain_texture(hf, 200).astype(float)     # 1 cm texels; texel c covers x = -1 + [c, c+1] cm
+    img = video_scenery.terrain_texture(hf, 200).astype(float)     # 1 cm texels; texel c covers x = -1 + [c, c+1] cm
     row = img[37].mean(axis=1)                              # y = 0.625: off the 1 m grid lines
     low, riser, high = row[110:140].mean(), row[150:155].max(), row[160:195].mean()
     assert riser < 0.5 * low and riser < 0.5 * high
     assert np.abs(img[37, 110:140].mean(0) - img[37, 160:195].mean(0)).max() > 30   # height-coded colour
     assert row[99:101].min() < 0.85 * low                   # the grid line at x = 0
     heights[n // 2 + 5:] += 0.2                             # y >= 0.25 is higher: the top rows (+y) change
-    img = video.terrain_texture(hf, 200).astype(float)
+    img = video_scenery.terrain_texture(hf, 200).astype(float)
     assert abs(img[10, 120].mean() - img[190, 120].mean()) > 10
     assert img[78, 120].mean() < 0.6 * img[190, 120].mean()  # the riser along x at y = 0.25 (texture row 75)
 

@@ -1,5 +1,6 @@
-"""Domain randomization (all off by default): foot friction, base mass and CoM per episode (written into each
-env's own MjModel), motor strength, joint encoder offsets, random pushes on the base, policy-observation noise.
+"""Domain randomization (all off by default): foot friction, base mass and CoM, foot contact softness and
+torsional / rolling friction, joint damping and frictionloss per episode (written into each env's own MjModel),
+motor strength, joint encoder offsets, random pushes on the base, policy-observation noise.
 
 The stage owns `friction` (N, 4) and `external_force` (N, 3), which the privileged observations show.
 """
@@ -17,9 +18,12 @@ from legged_lbc.sim.robot import LEGS
 
 
 
-def _check_range(name: str, lo_hi: list[float]) -> None:
+def _check_range(name: str, lo_hi: list[float], positive: bool | None = None) -> None:
+    """[low, high] with low <= high; `positive`: True needs low > 0, False low >= 0."""
     if len(lo_hi) != 2 or lo_hi[0] > lo_hi[1]:
         raise ConfigError(f"randomization.{name} must be [low, high] with low <= high, got {lo_hi}")
+    if positive is not None and (lo_hi[0] <= 0 if positive else lo_hi[0] < 0):
+        raise ConfigError(f"randomization.{name} must be {'> 0' if positive else '>= 0'}, got {lo_hi}")
 
 
 @dataclass
@@ -32,6 +36,58 @@ class FrictionRandomization:
     min: float = 0.1
     per_foot: bool = True
     """One draw per foot (else one per env for all four)."""
+
+
+@dataclass
+class FootContactRandomization:
+    """The feet's contact with the ground, drawn per foot and episode (all off by default). The ranges suggested
+    here are what rubber feet span (ANYmal C: a 3 cm rubber sphere), not a model's values (MuJoCo Menagerie's soft
+    feet use timeconst 0.02, solimp width 3.1 cm and torsional / rolling 0.02 / 0.01, far beyond them):
+
+    - `timeconst_s` [0.01, 0.02] s: solref[0], the contact's stiffness as a time constant (ω ≈ 1/τ). A rubber
+      sphere of 3 cm radius with E ≈ 5–10 MPa (Hertz) under 130–500 N (standing to trot impacts) is
+      1e5–2.5e5 N/m; with 13–26 kg on a stance foot that is τ ≈ 7–16 ms, and MuJoCo clamps τ to ≥ 2 × timestep
+      (10 ms at 5 ms);
+    - `solimp_width_m` [0.001, 0.004] m: solimp[2], the penetration over which the impedance rises from dmin to
+      dmax: the pad's 2–3 mm compression under the stance load (same Hertz estimate);
+    - `torsional_friction_m` [0.002, 0.01] m: friction[1], torque per normal force about the contact normal,
+      ≈ (2/3) μ a for a contact patch of radius a = 0.5–1.5 cm and μ = 0.5–1.0 (needs `condim` >= 4);
+    - `rolling_friction_m` [0.0001, 0.001] m: friction[2], rolling resistance 0.003–0.03 (solid rubber) × 3 cm
+      radius (needs `condim` 6).
+
+    When any of them is on, the foot geoms get priority 1 (as friction randomization does), so their own
+    parameters decide the contact; parameters not randomized keep the foot's values, and the foot's sliding
+    friction becomes max(foot, ground), the coefficient the contact had before."""
+
+    condim: int = 3
+    """Contact dimension of the foot geoms, fixed for a run (3: sliding friction only, as built; 4: + torsional;
+    6: + rolling), written into every env's model at its resets. MuJoCo 4.0.1 allocates contacts per step, so it
+    could change per episode, but a foot either resists twisting and rolling or it does not: the coefficients
+    are what varies."""
+    timeconst_s: list[float] | None = None
+    solimp_width_m: list[float] | None = None
+    torsional_friction_m: list[float] | None = None
+    rolling_friction_m: list[float] | None = None
+
+    @property
+    def enabled(self) -> bool:
+        return self.condim != 3 or any(getattr(self, k) is not None for k in _CONTACT_RANGES)
+
+    def validate(self) -> None:
+        if self.condim not in (1, 3, 4, 6):
+            raise ConfigError(f"randomization.foot_contact.condim must be 1, 3, 4 or 6, got {self.condim}")
+        for key in _CONTACT_RANGES:
+            if getattr(self, key) is not None:
+                _check_range(f"foot_contact.{key}", getattr(self, key), positive=key != "rolling_friction_m")
+        if self.torsional_friction_m is not None and self.condim < 4:
+            raise ConfigError("randomization.foot_contact.torsional_friction_m acts only with condim >= 4 "
+                              f"(set randomization.foot_contact.condim=4 or 6), got condim {self.condim}")
+        if self.rolling_friction_m is not None and self.condim < 6:
+            raise ConfigError("randomization.foot_contact.rolling_friction_m acts only with condim 6 "
+                              f"(set randomization.foot_contact.condim=6), got condim {self.condim}")
+
+
+_CONTACT_RANGES = ("timeconst_s", "solimp_width_m", "torsional_friction_m", "rolling_friction_m")
 
 
 @dataclass
@@ -67,6 +123,16 @@ class RandomizationConfig:
     """Per-joint torque scale, uniform."""
     joint_pos_offset_rad: float = 0.0
     """Encoder bias per joint, uniform ±, added to the observed joint positions."""
+    foot_contact: FootContactRandomization = field(default_factory=FootContactRandomization)
+    joint_damping: list[float] | None = None
+    """Viscous joint damping per joint and episode, uniform [N·m·s/rad], replacing the model's (None: off).
+    Suggested [0.0, 0.5]: output-side losses of a series-elastic joint (bearings, seals after the spring), which
+    the drive's torque loop does not compensate; the gear's friction is inside the actuator model already (the
+    SEA proxy: 1 N·m Coulomb, 0.1 N·m·s/rad viscous). Plausible values, not a datasheet."""
+    joint_frictionloss: list[float] | None = None
+    """Dry (Coulomb) joint friction per joint and episode, uniform [N·m], MuJoCo's frictionloss, replacing the
+    model's (None: off). Suggested [0.0, 0.5]: below 1 % of ANYmal C's 80 N·m peak torque, for the same output-side
+    losses."""
     push: PushConfig = field(default_factory=PushConfig)
     observation_noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
 
@@ -77,13 +143,18 @@ class RandomizationConfig:
             _check_range(f"push.{key}", getattr(self.push, key))
         if self.joint_pos_offset_rad < 0:
             raise ConfigError(f"randomization.joint_pos_offset_rad must be >= 0, got {self.joint_pos_offset_rad}")
+        for key in ("joint_damping", "joint_frictionloss"):
+            if getattr(self, key) is not None:
+                _check_range(key, getattr(self, key), positive=False)
+        self.foot_contact.validate()
 
     @property
     def needs_models(self) -> bool:
         """True if some randomization writes into the MjModel (each env then needs its own copy); motor
         strength does when MuJoCo's position servos are the PD drive (their gains are scaled per env)."""
         return self.friction.enabled or self.added_mass_kg != [0.0, 0.0] or self.com_offset_m != [0.0, 0.0] \
-            or self.motor_strength != [1.0, 1.0]
+            or self.motor_strength != [1.0, 1.0] or self.foot_contact.enabled or self.joint_damping is not None \
+            or self.joint_frictionloss is not None
 
 
 class Randomizer:
@@ -105,6 +176,31 @@ class Randomizer:
         self.motor_scale = np.ones((num_envs, 12)) if cfg.motor_strength != [1.0, 1.0] else None
         self.q_offset = np.zeros((num_envs, 12)) if cfg.joint_pos_offset_rad > 0 else None
         self._mass_on = cfg.added_mass_kg != [0.0, 0.0] or cfg.com_offset_m != [0.0, 0.0]
+        fc = cfg.foot_contact
+        self._contact_on = fc.enabled
+        ground = np.flatnonzero((model.geom_bodyid == 0) & ((model.geom_contype != 0) | (model.geom_conaffinity != 0)))
+        # the sliding / torsional / rolling coefficients the foot contacts have without priority: max(foot, ground)
+        self._contact_friction = model.geom_friction[self.foot_geoms].copy()
+        if ground.size:
+            self._contact_friction = np.maximum(self._contact_friction, model.geom_friction[ground].max(axis=0))
+        self.foot_solref = np.broadcast_to(model.geom_solref[self.foot_geoms], (num_envs, 4, 2)).copy() \
+            if fc.timeconst_s is not None else None
+        """(N, 4, 2) the feet's solref (timeconst, dampratio) of the current episode, or None (not randomized)."""
+        self.foot_solimp = np.broadcast_to(model.geom_solimp[self.foot_geoms], (num_envs, 4, 5)).copy() \
+            if fc.solimp_width_m is not None else None
+        """(N, 4, 5) the feet's solimp of the current episode, or None."""
+        self.foot_spin_roll = np.broadcast_to(self._contact_friction[:, 1:], (num_envs, 4, 2)).copy() \
+            if fc.torsional_friction_m is not None or fc.rolling_friction_m is not None else None
+        """(N, 4, 2) the feet's torsional and rolling friction of the current episode, or None."""
+        hinge_slide = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        self.dof_ids = np.array([model.jnt_dofadr[j] for j in range(model.njnt)
+                                 if int(model.jnt_type[j]) in hinge_slide], dtype=np.int64)
+        """The robot's joint dofs (MuJoCo order): the columns of `joint_damping` and `joint_frictionloss`."""
+        nj = len(self.dof_ids)
+        self.joint_damping = np.zeros((num_envs, nj)) if cfg.joint_damping is not None else None
+        """(N, joints) joint damping of the current episode [N·m·s/rad], or None."""
+        self.joint_frictionloss = np.zeros((num_envs, nj)) if cfg.joint_frictionloss is not None else None
+        """(N, joints) joint frictionloss of the current episode [N·m], or None."""
         self._next_push = np.full(num_envs, np.inf)
         self._push_left = np.zeros(num_envs)
 
@@ -125,11 +221,18 @@ class Randomizer:
             self.q_offset[env_ids] = self.rng.uniform(-c.joint_pos_offset_rad, c.joint_pos_offset_rad, (n, 12))
         mass = self.nominal_mass + self.rng.uniform(*c.added_mass_kg, n) if self._mass_on else None
         com = self.nominal_ipos + self.rng.uniform(*c.com_offset_m, (n, 3)) if self._mass_on else None
+        self._draw_contacts_and_joints(env_ids)   # after the draws above: with these options off, nothing changes
         for k, i in enumerate(env_ids):  # per-env model writes (resets only)
             m = models[i]
+            if self._contact_on:
+                self._write_contact(m, i)
             if self.per_env_friction:
                 m.geom_priority[self.foot_geoms] = 1   # the foot's friction decides the contact's
                 m.geom_friction[self.foot_geoms, 0] = self.friction[i]
+            if self.joint_damping is not None:
+                m.dof_damping[self.dof_ids] = self.joint_damping[i]
+            if self.joint_frictionloss is not None:
+                m.dof_frictionloss[self.dof_ids] = self.joint_frictionloss[i]
             if mass is not None:
                 m.body_mass[self.base_id] = mass[k]
                 m.body_ipos[self.base_id] = com[k]
@@ -138,6 +241,36 @@ class Randomizer:
         self._push_left[env_ids] = 0.0
         if c.push.enabled:
             self._next_push[env_ids] = self.rng.uniform(*c.push.interval_s, n)
+
+    def _draw_contacts_and_joints(self, env_ids: np.ndarray) -> None:
+        """This episode's foot contact parameters and joint damping / frictionloss for `env_ids` (only those on)."""
+        n, fc, c = len(env_ids), self.cfg.foot_contact, self.cfg
+        if self.foot_solref is not None:
+            self.foot_solref[env_ids, :, 0] = self.rng.uniform(*fc.timeconst_s, (n, 4))
+        if self.foot_solimp is not None:
+            self.foot_solimp[env_ids, :, 2] = self.rng.uniform(*fc.solimp_width_m, (n, 4))
+        if fc.torsional_friction_m is not None:
+            self.foot_spin_roll[env_ids, :, 0] = self.rng.uniform(*fc.torsional_friction_m, (n, 4))
+        if fc.rolling_friction_m is not None:
+            self.foot_spin_roll[env_ids, :, 1] = self.rng.uniform(*fc.rolling_friction_m, (n, 4))
+        if self.joint_damping is not None:
+            self.joint_damping[env_ids] = self.rng.uniform(*c.joint_damping, (n, len(self.dof_ids)))
+        if self.joint_frictionloss is not None:
+            self.joint_frictionloss[env_ids] = self.rng.uniform(*c.joint_frictionloss, (n, len(self.dof_ids)))
+
+    def _write_contact(self, m: mujoco.MjModel, i: int) -> None:
+        """Env i's foot contact parameters into its model; with priority 1 the foot's own parameters decide, so
+        the coefficients not randomized are set to those the contact had (max(foot, ground))."""
+        feet = self.foot_geoms
+        m.geom_priority[feet] = 1
+        m.geom_condim[feet] = self.cfg.foot_contact.condim
+        m.geom_friction[feet] = self._contact_friction
+        if self.foot_spin_roll is not None:
+            m.geom_friction[feet, 1:] = self.foot_spin_roll[i]
+        if self.foot_solref is not None:
+            m.geom_solref[feet] = self.foot_solref[i]
+        if self.foot_solimp is not None:
+            m.geom_solimp[feet] = self.foot_solimp[i]
 
     def step_pushes(self, dt: float, sim) -> None:
         """Advance the push schedule by one policy step; touches the sim only when a push starts or stops."""
