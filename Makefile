@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 STAMP := .venv/.installed
 
-.PHONY: install test train bench clean
+.PHONY: install test train demo bench clean
 
 $(STAMP): requirements.txt setup.py
 	test -x $(PY) || python3 -m venv .venv
@@ -23,6 +23,10 @@ FROM ?=
 RUN ?= runs/pipeline_$(PRESET)$(if $(FROM),_from_$(FROM))
 train: $(STAMP)
 	$(PY) scripts/pipeline.py --run-dir $(RUN) --preset $(PRESET) $(if $(FROM),--from $(FROM))
+
+# The shipped student's ONNX export, through the deploy runner, on stairs and hills: runs/demo/student_demo.mp4
+demo: $(STAMP)
+	MUJOCO_GL=egl $(PY) scripts/demo.py --out runs/demo/student_demo.mp4
 
 bench: $(STAMP)
 	$(PY) scripts/benchmark.py sim --num-envs 256

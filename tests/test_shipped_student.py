@@ -67,3 +67,13 @@ def test_shipped_onnx_student_walks_through_the_deploy_runner():
     finally:
         env.close()
     assert not fell.any() and worst <= 1e-5
+
+
+def test_shipped_onnx_student_walks_in_menagerie_anymal_c():
+    """Sim-to-sim: the ONNX student through the deploy runner in MuJoCo Menagerie's ANYmal C (another author's
+    masses, inertias, soft feet with rolling friction, joint damping), our actuator net on its joints: 5 s at
+    0.6 m/s on flat ground without a fall."""
+    from legged_lbc.eval.sim2sim import MENAGERIE_ANYMAL_C, run_sim2sim
+
+    r = run_sim2sim(str(STUDENT_ONNX), MENAGERIE_ANYMAL_C, episodes=4, seconds=5.0, command=(0.6, 0.0, 0.0))
+    assert r.fall_rate == 0.0, r.as_dict()
