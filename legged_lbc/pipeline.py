@@ -98,7 +98,7 @@ def stage_command(stage: str, run: Path, preset: Preset) -> list[str]:
         return _py("evaluate.py", "--suite", str(REPO_ROOT / preset.suite), "--policy", str(run / "rough_teacher.pt"),
                    "--policy", str(run / "student.pt"), "--out", str(run / "report"))
     if stage == "video":
-        return _py("play.py", "--policy", str(run / "student.pt"), "--terrain", "stairs:step_height=0.1,step_width=0.3",
+        return _py("play.py", "--policy", str(run / "student.onnx"), "--terrain", "stairs:step_height=0.1,step_width=0.3",
                    "--video", str(run / "student.mp4"), *preset.video)
     raise ConfigError(f"unknown stage '{stage}'; stages: {STAGE_NAMES}")
 
