@@ -78,7 +78,6 @@ def test_step_returns_dz_of_new_phase():
     ftg = FootTrajectoryGenerator(2, FTGConfig(swing_height=0.15, initial_phase="trot"), DT)
     dz = ftg.step(np.zeros((2, 4)), np.zeros(2, bool))
     assert np.allclose(dz, foot_height(ftg.phase, 0.15))
-    assert np.allclose(dz, ftg.foot_heights())
 
 
 def test_stand_state_machine():

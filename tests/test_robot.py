@@ -27,7 +27,7 @@ def test_pinocchio_feet_equal_mujoco_sites(name):
         d.qpos[3:7] = quat / np.linalg.norm(quat)
         d.qpos[robot.qpos_idx] = rng.uniform(np.maximum(lo, -3), np.minimum(hi, 3))
         mujoco.mj_kinematics(m, d)
-        pin.framesForwardKinematics(pm, pd, robot.pin_configuration(d.qpos))
+        pin.framesForwardKinematics(pm, pd, _pin_configuration(robot, d.qpos))
         for leg, fid in enumerate(frames):
             worst = max(worst, np.abs(pd.oMf[fid].translation - d.site_xpos[robot.foot_site_ids[leg]]).max())
     assert worst < 1e-6
@@ -75,3 +75,12 @@ def test_second_robot_loads_from_yaml_alone(a1):
 def test_unknown_robot_lists_available():
     with pytest.raises(ConfigError, match=r"unknown robot 'spot'.*anymal_c.*a1|unknown robot 'spot'.*a1.*anymal_c"):
         load_robot("spot")
+
+
+def _pin_configuration(robot, qpos: np.ndarray) -> np.ndarray:
+    """One MuJoCo qpos (free joint first) as a Pinocchio q."""
+    q = np.zeros(robot.pinocchio.nq)
+    q[:3] = qpos[:3]
+    q[3:7] = qpos[[4, 5, 6, 3]]  # MuJoCo wxyz → Pinocchio xyzw
+    q[robot.pin_q_idx] = qpos[robot.qpos_idx]
+    return q

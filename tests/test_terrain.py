@@ -308,8 +308,8 @@ def test_heightfield_terrain_adapter() -> None:
     for i, t in enumerate(tiles):
         terrain.set(i, t)
     terrain.set(2, G.flat(rng(), tile_size=2.0, cell_size=0.1))     # smaller tile: padded
-    ref = HeightfieldTerrain.from_tiles(tiles[:2] + [G.flat(rng(), tile_size=2.0, cell_size=0.1)])
-    np.testing.assert_allclose(terrain.height_at(xy), ref.height_at(xy))
+    ref = stack_tiles(tiles[:2] + [G.flat(rng(), tile_size=2.0, cell_size=0.1)])
+    np.testing.assert_allclose(terrain.height_at(xy), height_at(*ref, xy))
     np.testing.assert_allclose(terrain.normal_at(xy)[2], np.broadcast_to([0, 0, 1.0], (5, 3)))
 
 

@@ -23,8 +23,8 @@ import mujoco
 import numpy as np
 
 from legged_lbc.sim.batched import CALLBACK_USERDATA
+from legged_lbc.sim.legs import LEGS
 
-LEGS = ("LF", "RF", "LH", "RH")
 _FREE, _HINGE = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_HINGE)
 
 

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from legged_lbc.mdp.ftg import FootTrajectoryGenerator, foot_targets_base, stride_offset
 from legged_lbc.sim.kinematics import LegKinematics
+from legged_lbc.sim.legs import FTG_ACTIONS_PER_LEG, LEGS, NUM_JOINTS
 
 if TYPE_CHECKING:   # numpy-only at run time: the deploy runner uses this stage without MuJoCo
     from legged_lbc.env_config import ActionConfig
@@ -29,7 +30,7 @@ class ActionStage:
         self.nominal_foot = self.kin.nominal_foot_pos()
         """(4, 3) foot positions in the base frame at the default pose."""
         self.nominal_rel_hip = self.nominal_foot - self.kin.hip_pos
-        self.num_actions = 12 if cfg.type == "joint_target" else 16
+        self.num_actions = NUM_JOINTS if cfg.type == "joint_target" else len(LEGS) * FTG_ACTIONS_PER_LEG
         self.foot_targets = np.broadcast_to(self.nominal_foot, (num_envs, 4, 3)).copy()
         """(N, 4, 3) foot targets in the base frame of the last step (FTG types)."""
 

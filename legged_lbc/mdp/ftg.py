@@ -119,10 +119,6 @@ class FootTrajectoryGenerator:
         self.phase = np.mod(self.phase + TWO_PI * self._freq * self.dt, TWO_PI)
         return foot_height(self.phase, self.cfg.swing_height)
 
-    def foot_heights(self) -> np.ndarray:
-        """(N, 4) dz of the current phases (what the last `step` returned)."""
-        return foot_height(self.phase, self.cfg.swing_height)
-
     def phase_features(self) -> np.ndarray:
         """(N, 8) observation features: [sin φ_LF..φ_RH, cos φ_LF..φ_RH]."""
         return np.concatenate([np.sin(self.phase), np.cos(self.phase)], axis=1)

@@ -14,7 +14,7 @@ import numpy as np
 
 from legged_lbc.config import ConfigError
 from legged_lbc.mdp.observation_terms import DEFAULT_NOISE
-from legged_lbc.sim.robot import LEGS
+from legged_lbc.sim.legs import LEGS, NUM_JOINTS
 
 
 
@@ -173,8 +173,8 @@ class Randomizer:
         self.per_env_friction = per_env_friction or cfg.friction.enabled
         self.friction = np.full((num_envs, 4), default_friction)
         self.external_force = np.zeros((num_envs, 3))
-        self.motor_scale = np.ones((num_envs, 12)) if cfg.motor_strength != [1.0, 1.0] else None
-        self.q_offset = np.zeros((num_envs, 12)) if cfg.joint_pos_offset_rad > 0 else None
+        self.motor_scale = np.ones((num_envs, NUM_JOINTS)) if cfg.motor_strength != [1.0, 1.0] else None
+        self.q_offset = np.zeros((num_envs, NUM_JOINTS)) if cfg.joint_pos_offset_rad > 0 else None
         self._mass_on = cfg.added_mass_kg != [0.0, 0.0] or cfg.com_offset_m != [0.0, 0.0]
         fc = cfg.foot_contact
         self._contact_on = fc.enabled
@@ -216,9 +216,9 @@ class Randomizer:
         elif terrain_friction is not None:
             self.friction[env_ids] = np.asarray(terrain_friction)[:, None]
         if self.motor_scale is not None:
-            self.motor_scale[env_ids] = self.rng.uniform(*c.motor_strength, (n, 12))
+            self.motor_scale[env_ids] = self.rng.uniform(*c.motor_strength, (n, NUM_JOINTS))
         if self.q_offset is not None:
-            self.q_offset[env_ids] = self.rng.uniform(-c.joint_pos_offset_rad, c.joint_pos_offset_rad, (n, 12))
+            self.q_offset[env_ids] = self.rng.uniform(-c.joint_pos_offset_rad, c.joint_pos_offset_rad, (n, NUM_JOINTS))
         mass = self.nominal_mass + self.rng.uniform(*c.added_mass_kg, n) if self._mass_on else None
         com = self.nominal_ipos + self.rng.uniform(*c.com_offset_m, (n, 3)) if self._mass_on else None
         self._draw_contacts_and_joints(env_ids)   # after the draws above: with these options off, nothing changes

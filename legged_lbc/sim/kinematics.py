@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legged_lbc.sim.legs import JOINTS_PER_LEG, LEGS, NUM_JOINTS
+
 TWO_PI = 2.0 * np.pi
 
 
@@ -56,7 +58,7 @@ class LegKinematics:
 
     def __post_init__(self) -> None:
         # Block-diagonal (12, 12) base → leg rotation: one small GEMM instead of 4 stacked 3×3 products.
-        self._to_leg = np.zeros((12, 12))
+        self._to_leg = np.zeros((NUM_JOINTS, NUM_JOINTS))
         for leg in range(4):
             self._to_leg[3 * leg:3 * leg + 3, 3 * leg:3 * leg + 3] = self.leg_rot[leg].T
 
@@ -101,7 +103,7 @@ class LegKinematics:
             + geo["l2"] * np.cos(geo["a2"] + q_def[:, 1] + geo["kfe_sign"] * q_def[:, 2])
         return cls(hip_pos=hip_pos, leg_rot=leg_rot, **geo,
                    vz_sign=np.where(vz < 0, -1.0, 1.0), knee_sign=np.where(knee < 0, -1.0, 1.0),
-                   default_joint_pos=q_def.reshape(12).copy())
+                   default_joint_pos=q_def.reshape(NUM_JOINTS).copy())
 
     # ------------------------------------------------------------------ forward
     def forward(self, q: np.ndarray) -> np.ndarray:
@@ -113,7 +115,7 @@ class LegKinematics:
         sz = self.c_z + self.l1 * np.cos(t1) + self.l2 * np.cos(t2)
         c0, s0 = np.cos(q0), np.sin(q0)
         leg = np.stack([sx, self.w * c0 - sz * s0, self.w * s0 + sz * c0], axis=-1)
-        return self.hip_pos + (leg.reshape(-1, 12) @ self._to_leg.T).reshape(-1, 4, 3)
+        return self.hip_pos + (leg.reshape(-1, NUM_JOINTS) @ self._to_leg.T).reshape(-1, len(LEGS), JOINTS_PER_LEG)
 
     def nominal_foot_pos(self) -> np.ndarray:
         """(4, 3) foot positions in the base frame at the default pose."""
@@ -171,7 +173,7 @@ class LegKinematics:
         """
         kappa = self.knee_sign if knee_sign is None else np.asarray(knee_sign, dtype=np.float64)
         p = np.asarray(foot_pos_base, dtype=np.float64).reshape(-1, 4, 3) - self.hip_pos
-        t = self.clamp_to_workspace((p.reshape(-1, 12) @ self._to_leg).reshape(-1, 4, 3))
+        t = self.clamp_to_workspace((p.reshape(-1, NUM_JOINTS) @ self._to_leg).reshape(-1, len(LEGS), JOINTS_PER_LEG))
         ty, tz = t[..., 1], t[..., 2]
         vz = self.vz_sign * np.sqrt(np.maximum(ty ** 2 + tz ** 2 - self.w ** 2, 0.0))
         q0 = np.arctan2(tz, ty) - np.arctan2(vz, self.w)
@@ -180,5 +182,5 @@ class LegKinematics:
         beta = kappa * np.arccos(np.clip(cos_b, -1.0, 1.0))
         q1 = np.arctan2(ux, uz) - self.a1 - np.arctan2(self.l2 * np.sin(beta), self.l1 + self.l2 * np.cos(beta))
         q2 = self.kfe_sign * (beta - self.a2 + self.a1)
-        q = np.stack([q0, q1, q2], axis=-1).reshape(-1, 12)
+        q = np.stack([q0, q1, q2], axis=-1).reshape(-1, NUM_JOINTS)
         return _wrap_near(q, self.default_joint_pos)

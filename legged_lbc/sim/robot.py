@@ -19,9 +19,9 @@ from legged_lbc import REPO_ROOT
 from legged_lbc.sim.assets import find_urdf
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.sim.batched import CALLBACK_USERDATA
+from legged_lbc.sim.legs import LEGS
 
 ROBOTS_DIR = REPO_ROOT / "robots"
-LEGS = ("LF", "RF", "LH", "RH")
 
 # Collision filtering: robot geoms collide with the world only, never with each other.
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
@@ -349,14 +349,6 @@ class Robot:
                 if group != "base":
                     out[group + "_leg"].append(LEGS.index(name.split("_")[2]))
         return {k: np.array(v, dtype=int) for k, v in out.items()}
-
-    def pin_configuration(self, qpos: np.ndarray) -> np.ndarray:
-        """Convert one MuJoCo qpos (free joint first) to a Pinocchio q."""
-        q = np.zeros(self.pinocchio.nq)
-        q[:3] = qpos[:3]
-        q[3:7] = qpos[[4, 5, 6, 3]]  # MuJoCo wxyz → Pinocchio xyzw
-        q[self.pin_q_idx] = qpos[self.qpos_idx]
-        return q
 
 
 def set_native_pd(model: mujoco.MjModel, ctrl_idx: np.ndarray, kp: np.ndarray, kd: np.ndarray,

@@ -31,8 +31,6 @@ the drive produced in response. Envs are concatenated along time, each episode i
 
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,7 +184,8 @@ class ActuatorDataCollector:
         self.dt = float(r.model.opt.timestep)
         self.sim = BatchedSim(r.model, n, cfg.num_threads or None)
         self.kin = LegKinematics.from_robot(r)
-        self.actuator = make_actuator(proxy, n, 12, self.dt, np.full(12, r.cfg.kp), np.full(12, r.cfg.kd),
+        j = r.num_joints
+        self.actuator = make_actuator(proxy, n, j, self.dt, np.full(j, r.cfg.kp), np.full(j, r.cfg.kd),
                                       r.effort_limit)
         self.excitation = _Excitation(cfg, n, self.rng)
         self.base_id = r.model.body(r.cfg.base_body).id

@@ -153,12 +153,6 @@ class HeightfieldTerrain:
         self.origin = np.zeros((n_envs, 2))
         self.origin[:] = -0.5 * (np.array(shape[::-1]) - 1)   # placeholder: flat, centred, 1 m cells
 
-    @classmethod
-    def from_tiles(cls, tiles: Sequence[Heightfield], dtype: type = np.float64) -> "HeightfieldTerrain":
-        out = cls.__new__(cls)
-        out.heights, out.cell_size, out.origin = stack_tiles(tiles, dtype)
-        return out
-
     def set(self, env_id: int, hf: Heightfield) -> None:
         """Replace env `env_id`'s tile (edge-padded if smaller than the array's tile shape)."""
         rows, cols = self.heights.shape[1:]
