@@ -5,7 +5,7 @@
 #   python scripts/train_student.py --teacher export/anymal_c/teacher_rough.pt --config configs/student_rough.yaml
 teacher: export/anymal_c/teacher_rough.pt
 seed: 1
-max_iterations: 3000
+max_iterations: 601       # iterations 0..600: the shipped student (model_600.pt), 1976 s on a 2-core Intel Xeon
 num_steps_per_env: 24
 save_interval: 25
 model:
