@@ -73,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--suite", metavar="YAML", help="run the evaluation suite (e.g. configs/eval_suite.yaml) for "
                         "every --policy: report.json, report.md and plots in --out")
     parser.add_argument("--out", metavar="DIR", help="output folder of --suite")
+    parser.add_argument("--mjcf", metavar="FILE", help="with --suite: run the (.onnx) policies through the deploy "
+                        "runner in this MuJoCo model (sim-to-sim; terrain, speed and push axes, nominal dynamics)")
     parser.add_argument("--json", help="also write the metrics here")
     parser.add_argument("--per-episode", metavar="CSV", help="also write one row per episode here")
     parser.add_argument("overrides", nargs="*", help="env config overrides env.key=value")
@@ -85,10 +87,15 @@ def main(argv: list[str] | None = None) -> int:
         try:
             suite = load_suite(args.suite)
             for p in args.policy:
-                checkpoint_train_config(p)
+                if not args.mjcf:
+                    checkpoint_train_config(p)
+                elif not (p.endswith(".onnx") and Path(p).is_file()):
+                    raise ConfigError(f"--mjcf runs exported policies: '{p}' is not an existing .onnx file")
+            if args.mjcf and not Path(args.mjcf).is_file():
+                raise ConfigError(f"--mjcf '{args.mjcf}' does not exist")
         except (ConfigError, CheckpointError) as exc:
             parser.error(str(exc))
-        run_suite(suite, args.policy, args.out)
+        run_suite(suite, args.policy, args.out, mjcf=args.mjcf)
         print(f"wrote {args.out}/report.json, report.md and plots")
         return 0
     terrains = args.terrain or ["flat"]

@@ -11,10 +11,12 @@ import pytest
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError
+from legged_lbc.eval.sim2sim import MENAGERIE_ANYMAL_C
 from legged_lbc.eval.suite import load_suite, suite_jobs
 
 TEACHER = str(REPO_ROOT / "export/anymal_c/teacher_rough.pt")
 SCRIPT = str(REPO_ROOT / "scripts/evaluate.py")
+MENAGERIE = str(MENAGERIE_ANYMAL_C)
 
 
 def test_the_default_suite_covers_the_grid():
@@ -68,3 +70,21 @@ def test_a_tiny_suite_writes_report_tables_and_plots(tmp_path):
     assert "## push: survival rate vs lateral push" in md and "teacher_rough.pt (nominal)" in md
     for png in ("terrain_difficulty", "speed_tracking", "push_survival", "friction_payload_noise"):
         assert (out / f"{png}.png").stat().st_size > 5000
+
+
+def test_a_tiny_suite_in_another_model_runs_the_onnx_student_through_the_runner(tmp_path):
+    """--mjcf: the exported student in Menagerie's ANYmal C on the terrain, speed and push axes (nominal)."""
+    suite = tmp_path / "suite.yaml"
+    suite.write_text("episodes: 2\nseconds: 1.0\nterrains: [stairs_up]\nterrain_levels: 2\nspeeds_mps: [0.5]\n"
+                     "pushes_n: [50.0]\n")
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, SCRIPT, "--suite", str(suite), "--policy",
+                           str(REPO_ROOT / "export/anymal_c/student.onnx"), "--mjcf", MENAGERIE, "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads((out / "report.json").read_text())
+    assert {r["axis"] for r in report["rows"]} == {"stairs_up", "speed", "push"}
+    assert {r["protocol"] for r in report["rows"]} == {"nominal"} and report["mjcf"].endswith("anymal_c.xml")
+    bad = subprocess.run([sys.executable, SCRIPT, "--suite", str(suite), "--policy", TEACHER, "--mjcf", MENAGERIE,
+                          "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "is not an existing .onnx file" in bad.stderr

@@ -187,6 +187,10 @@ class Sim2SimEnv:
         obs = self.refresh_observations()
         return obs, torch.zeros(self.num_envs), torch.from_numpy(done), {"time_outs": torch.from_numpy(time_out)}
 
+    def set_external_force(self, force: np.ndarray) -> None:
+        """Hold a world-frame force (N, 3) on every base until changed (evaluation pushes)."""
+        self.sim.set_body_force(self.robot.model.body(self.robot.info["base_body"]).id, np.asarray(force, float))
+
     def close(self) -> None:
         self.sim.close()
 
@@ -275,13 +279,14 @@ class Sim2SimResult(EvalResult):
 def run_sim2sim(policy: str | Path, mjcf: str | Path | mujoco.MjSpec = OURS, terrain: str = "flat", episodes: int = 8,
                 seconds: float = 10.0, seed: int = 0, command: tuple[float, float, float] | None = None,
                 hold_heading: bool = True, timestep: float | None = None, num_threads: int | None = None,
-                on_step: Callable[[Sim2SimEnv], None] | None = None):
+                on_step: Callable[[Sim2SimEnv], None] | None = None, push: float = 0.0):
     """Evaluate the ONNX `policy` in the model `mjcf` (a path, an MjSpec or OURS) for `episodes` robots × `seconds`,
-    with evaluate.py's protocol (`terrain`: 'flat' or one spec TYPE[:key=value,...]; `command`: fixed vx, vy, wz).
+    with evaluate.py's protocol (`terrain`: 'flat' or one spec TYPE[:key=value,...]; `command`: fixed vx, vy, wz;
+    `push`: a lateral force on the base for 5 s mid-episode [N]).
     Returns a `Sim2SimResult` (an `EvalResult` with `model`: the other model's facts)."""
     env = Sim2SimEnv(policy, mjcf, episodes, terrain, seed, timestep, num_threads)
     try:
-        result = evaluate(env, env.policy(), seconds, command, on_step=on_step, hold_heading=hold_heading)
+        result = evaluate(env, env.policy(), seconds, command, on_step=on_step, hold_heading=hold_heading, push=push)
     finally:
         env.close()
     model = {**env.robot.info, "actuator": dict(env.meta["actuator"]), "substeps": env.substeps,

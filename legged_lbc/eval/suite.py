@@ -6,7 +6,7 @@ dashed = nominal). The grid is `configs/eval_suite.yaml` (`SuiteConfig`); bad fi
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -112,27 +112,48 @@ def suite_jobs(cfg: SuiteConfig) -> list[Job]:
     return jobs
 
 
-def run_suite(cfg: SuiteConfig, policies: list[str], out_dir: str | Path, progress: bool = True) -> dict:
-    """Evaluate every policy on every job; write report.json, report.md and the plots into `out_dir`."""
+MJCF_AXES = ("hills", "steps", "stairs_up", "stairs_down", "speed", "push")
+"""The axes a policy runs in another MuJoCo model (sim-to-sim: nominal dynamics only)."""
+
+
+def run_suite(cfg: SuiteConfig, policies: list[str], out_dir: str | Path, progress: bool = True,
+              mjcf: str | None = None) -> dict:
+    """Evaluate every policy on every job; write report.json, report.md and the plots into `out_dir`. With
+    `mjcf`, the policies are ONNX files run through the deploy runner in that model (`eval/sim2sim.py`), on the
+    terrain, speed and push axes with nominal dynamics."""
     from tqdm import tqdm
 
     for p in policies:      # bad paths or kinds fail before any simulation
-        Checkpoint.load(p)
-    envs = {p: checkpoint_train_config(p).env for p in policies}
+        if mjcf is None:
+            Checkpoint.load(p)
+        elif not str(p).endswith(".onnx") or not Path(p).is_file():
+            raise ConfigError(f"--mjcf runs exported policies: '{p}' is not an existing .onnx file "
+                              f"(export it with scripts/export_onnx.py)")
+    envs = {p: checkpoint_train_config(p).env for p in policies} if mjcf is None else {}
+    if mjcf is not None:
+        cfg = replace(cfg, protocols=["nominal"])
     jobs = suite_jobs(cfg)
+    if mjcf is not None:
+        from legged_lbc.eval.sim2sim import run_sim2sim
+
+        jobs = [j for j in jobs if j.axis in MJCF_AXES]
     rows = []
     bar = tqdm(total=len(jobs) * len(policies), desc="suite", unit="eval", disable=not progress, dynamic_ncols=True)
     for job in jobs:
         for p in policies:
-            r = evaluate_checkpoint(p, envs[p], cfg.episodes, cfg.seconds, cfg.seed, terrain=job.terrain,
-                                    command=job.command, push=job.push, nominal=PROTOCOLS[job.protocol],
-                                    adjust=job.adjust)
+            if mjcf is None:
+                r = evaluate_checkpoint(p, envs[p], cfg.episodes, cfg.seconds, cfg.seed, terrain=job.terrain,
+                                        command=job.command, push=job.push, nominal=PROTOCOLS[job.protocol],
+                                        adjust=job.adjust)
+            else:
+                r = run_sim2sim(p, mjcf, job.terrain, cfg.episodes, cfg.seconds, cfg.seed, job.command, push=job.push)
             rows.append({"axis": job.axis, "value": job.value, "protocol": job.protocol, "terrain": job.terrain,
                          "policy": p, **r.as_dict()})
             bar.update(1)
             bar.set_postfix(axis=job.axis, value=f"{job.value:g}")
     bar.close()
-    report = {"suite": asdict(cfg), "policies": policies, "rows": rows}
+    report = {"suite": asdict(cfg), "policies": policies, "mjcf": mjcf, "rows": [
+        {k: v for k, v in row.items() if k != "model"} for row in rows]}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(report, indent=2))
