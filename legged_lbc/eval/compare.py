@@ -33,6 +33,12 @@ def compare_policies(policies: list[str], terrains: list[str], protocols: list[s
     return {"policies": list(policies), "episodes": episodes, "seconds": seconds, "seed": seed, "results": results}
 
 
+def policy_labels(paths: list[str]) -> list[str]:
+    """Short column labels: the file names, with their folder where two files share a name."""
+    names = [Path(p).name for p in paths]
+    return [f"{Path(p).parent.name}/{n}" if names.count(n) > 1 else n for p, n in zip(paths, names)]
+
+
 def _cell(entry: dict) -> str:
     m = entry["metrics"]
     if "mean_progress_m" in m:   # terrain: success, with falls
@@ -45,7 +51,7 @@ def _cell(entry: dict) -> str:
 def markdown_table(report: dict) -> str:
     """Rows (terrain, protocol), columns the policies; terrain cells: success (falls); flat: success, tracking
     errors, falls and whether the walking criterion holds."""
-    names = [Path(p).name for p in report["policies"]]
+    names = policy_labels(report["policies"])
     lines = ["| terrain | protocol | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     rows: dict[tuple[str, str], dict[str, str]] = {}
     for e in report["results"]:

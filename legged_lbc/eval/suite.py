@@ -12,7 +12,7 @@ from typing import Callable
 
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.eval.compare import PROTOCOLS
+from legged_lbc.eval.compare import PROTOCOLS, policy_labels
 from legged_lbc.eval.difficulty import SWEEPS
 from legged_lbc.eval.evaluation import TERRAIN_COMMAND, evaluate_checkpoint
 from legged_lbc.learning.checkpoint import Checkpoint
@@ -179,7 +179,7 @@ def report_markdown(report: dict) -> str:
 
     policies, rows = report["policies"], report["rows"]
     protocols = report["suite"]["protocols"]
-    names = [Path(p).name for p in policies]
+    names = policy_labels(policies)
     text = [f"# Evaluation suite\n\n{report['suite']['episodes']} episodes × {report['suite']['seconds']:g} s, "
             f"seed {report['suite']['seed']}; policies: {', '.join(f'`{p}`' for p in policies)}.\n"]
     for axis in dict.fromkeys(r["axis"] for r in rows):

@@ -19,7 +19,10 @@ def plot_report(report: dict, out_dir: Path) -> list[Path]:
 
     from legged_lbc.eval.suite import AXIS_METRIC, metric
 
+    from legged_lbc.eval.compare import policy_labels
+
     rows, policies = report["rows"], report["policies"]
+    labels = [lab.removesuffix(".pt").removesuffix(".onnx") for lab in policy_labels(policies)]
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     written = []
     for fig_name, axes_names in FIGURES.items():
@@ -33,7 +36,7 @@ def plot_report(report: dict, out_dir: Path) -> list[Path]:
                     pts = [r for r in rows if r["axis"] == axis and r["policy"] == p and r["protocol"] == protocol]
                     if pts:
                         ax.plot([r["value"] for r in pts], [metric(r, axis) for r in pts], style, marker="o",
-                                color=colors[i % len(colors)], label=f"{Path(p).stem} ({protocol})")
+                                color=colors[i % len(colors)], label=f"{labels[i]} ({protocol})")
             ax.set_xlabel(AXIS_LABEL.get(axis, axis))
             ax.set_ylabel(AXIS_METRIC.get(axis, ("", "success rate"))[1] or "success rate")
             if axis != "speed":
