@@ -69,6 +69,8 @@ def test_shipped_onnx_student_walks_through_the_deploy_runner():
     assert not fell.any() and worst <= 1e-5
 
 
+@pytest.mark.skipif(not (REPO_ROOT.parent / "shared" / "reference").is_dir(),
+                    reason="needs ../shared/reference/ beside the repository")
 def test_shipped_onnx_student_walks_in_menagerie_anymal_c():
     """Sim-to-sim: the ONNX student through the deploy runner in MuJoCo Menagerie's ANYmal C (another author's
     masses, inertias, soft feet with rolling friction, joint damping), our actuator net on its joints: 5 s at

@@ -72,6 +72,7 @@ def test_a_tiny_suite_writes_report_tables_and_plots(tmp_path):
         assert (out / f"{png}.png").stat().st_size > 5000
 
 
+@pytest.mark.skipif(not MENAGERIE_ANYMAL_C.is_file(), reason="needs ../shared/reference/ beside the repository")
 def test_a_tiny_suite_in_another_model_runs_the_onnx_student_through_the_runner(tmp_path):
     """--mjcf: the exported student in Menagerie's ANYmal C on the terrain, speed and push axes (nominal)."""
     suite = tmp_path / "suite.yaml"
