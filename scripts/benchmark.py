@@ -34,6 +34,7 @@ import torch  # noqa: E402
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.learning.training import TrainConfig
+from legged_lbc.provenance import cpu_name
 
 def _policy_fn(env: LeggedEnv, policy_path: str | None):
     if policy_path is None:
@@ -169,22 +170,12 @@ def bench_inference(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     out.update({
         "policy": str(args.policy), "kind": meta.kind, "batch": b, "window": meta.window,
         "input_shape": list(next(iter(feeds.values())).shape), "steps_per_measure": per_round * rounds,
-        "rounds": rounds, "threads": 1, "load_average_1min": os.getloadavg()[0], "cpu": _cpu_name(),
+        "rounds": rounds, "threads": 1, "load_average_1min": os.getloadavg()[0], "cpu": cpu_name(),
         "note": "onnx: InferenceSession.run alone (1 intra-op thread, no spinning); runner: PolicyRunner.step "
                 "(checks, observation, history, network, FTG + IK); torch: the checkpoint's export graph "
                 "(student: act_window) under inference_mode, torch.set_num_threads(1); alternating rounds",
     })
     return out
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,33 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import subprocess
 import sys
 from pathlib import Path
 
-from legged_lbc import REPO_ROOT
 from legged_lbc.learning.checkpoint import Checkpoint, save_checkpoint
 from legged_lbc.eval.evaluation import evaluate_checkpoint
 from legged_lbc.learning.policy import checkpoint_train_config
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from legged_lbc.provenance import cpu_name, git_commit
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,8 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     section = f"""## {out.name}
 
 - Trained by: `{args.command_line}`
-- Commit: `{args.commit or _git_commit()}`; seed {cfg.seed}; iteration {ckpt.iteration}
-- Training wall time: {args.wall_s:.0f} s on {_cpu()} ({threads} cores, CPU only, torch {__import__('torch').__version__})
+- Commit: `{args.commit or git_commit()}`; seed {cfg.seed}; iteration {ckpt.iteration}
+- Training wall time: {args.wall_s:.0f} s on {cpu_name()} ({threads} cores, CPU only, torch {__import__('torch').__version__})
 - Robot {cfg.env.robot}, {cfg.env.num_envs} envs, actuator `{cfg.env.actuator.type}`, actions `{cfg.env.actions.type}`
 - File size: {out.stat().st_size / 1e6:.2f} MB ({'student weights' if ckpt.kind == 'student' else 'actor + critic weights'}, no optimizer state){ingredients}
 - Evaluation (`{eval_cmd}`): {json.dumps(metrics)}

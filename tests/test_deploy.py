@@ -27,6 +27,8 @@ from legged_lbc.mdp.ftg import TROT_PHASES
 from legged_lbc.mdp.observation_terms import ObservationLayout
 from legged_lbc.sim.kinematics import LegKinematics
 
+from conftest import make_student_checkpoint  # noqa: E402
+
 TEACHER = REPO_ROOT / "export/anymal_c/teacher_rough.pt"
 SHIPPED_ONNX = REPO_ROOT / "export/anymal_c/teacher_rough.onnx"
 STUDENT_CONFIG = REPO_ROOT / "configs/student_rough.yaml"
@@ -36,24 +38,10 @@ HISTORY = 8
 
 @pytest.fixture(scope="module")
 def student(tmp_path_factory):
-    """A student checkpoint (tiny env, TCN over 8 past frames, random encoder weights) and its ONNX export."""
-    from legged_lbc.learning.student_training import StudentRunner, load_student_config
-
+    """A student checkpoint (tiny env, TCN over 8 past frames, a re-initialized encoder) and its ONNX export.
+    (With N(0, 0.2) weights the latents reach ±80, where float32 itself is 3e-5 off float64 in torch and ORT.)"""
     folder = tmp_path_factory.mktemp("student")
-    cfg = load_student_config(STUDENT_CONFIG, ["env.num_envs=2", "env.num_threads=1", f"model.history={HISTORY}",
-                                               "env.episode_length_s=0.3"])
-    env = LeggedEnv(cfg.env)
-    runner = StudentRunner(env, cfg, None)
-    runner.load_teacher(str(TEACHER))
-    # A non-trivial encoder at PyTorch's default init: latents of about ±1, a trained student's scale. (With
-    # N(0, 0.2) weights the latents reach ±80, where float32 itself is 3e-5 off float64 in torch and ORT alike.)
-    torch.manual_seed(0)
-    for m in runner.alg.student.encoder.modules():
-        if hasattr(m, "reset_parameters"):
-            m.reset_parameters()
-    ckpt = folder / "s.pt"
-    runner.save(str(ckpt))
-    env.close()
+    ckpt = make_student_checkpoint(folder, HISTORY)
     report = export_onnx(ckpt, folder / "s.onnx", rollout_steps=20, rollout_envs=2)
     return ckpt, folder / "s.onnx", report
 

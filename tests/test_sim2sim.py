@@ -33,6 +33,8 @@ from legged_lbc.terrain.mujoco_hfield import hfield_layout
 
 TEACHER = REPO_ROOT / "export/anymal_c/teacher_rough.pt"
 TEACHER_ONNX = REPO_ROOT / "export/anymal_c/teacher_rough.onnx"
+from conftest import make_student_checkpoint  # noqa: E402
+
 HILLS = "hills:amplitude=0.4"
 needs_menagerie = pytest.mark.skipif(not MENAGERIE_ANYMAL_C.is_file(),
                                      reason=f"Menagerie's ANYmal C not at {MENAGERIE_ANYMAL_C}")
@@ -41,20 +43,8 @@ needs_menagerie = pytest.mark.skipif(not MENAGERIE_ANYMAL_C.is_file(),
 @pytest.fixture(scope="module")
 def student(tmp_path_factory):
     """A student checkpoint (tiny env, TCN over 8 past frames, random encoder; the teacher's head) and its ONNX."""
-    from legged_lbc.learning.student_training import StudentRunner, load_student_config
-
     folder = tmp_path_factory.mktemp("student")
-    cfg = load_student_config(REPO_ROOT / "configs/student_rough.yaml",
-                              ["env.num_envs=2", "env.num_threads=1", "model.history=8", "env.episode_length_s=0.3"])
-    env = LeggedEnv(cfg.env)
-    runner = StudentRunner(env, cfg, None)
-    runner.load_teacher(str(TEACHER))
-    torch.manual_seed(0)
-    for m in runner.alg.student.encoder.modules():
-        if hasattr(m, "reset_parameters"):
-            m.reset_parameters()
-    runner.save(str(folder / "s.pt"))
-    env.close()
+    make_student_checkpoint(folder, 8)
     export_onnx(folder / "s.pt", folder / "s.onnx", rollout_steps=5, rollout_envs=2)
     return folder / "s.pt", folder / "s.onnx"
 

@@ -19,7 +19,6 @@ import copy
 import hashlib
 import os
 import re
-import subprocess
 import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -32,6 +31,7 @@ from tensordict import TensorDict
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import load_config
+from legged_lbc.provenance import git_commit
 from legged_lbc.deploy import contract
 from legged_lbc.learning.checkpoint import STUDENT, Checkpoint, CheckpointError
 from legged_lbc.mdp.history import PADDING_RULE
@@ -150,14 +150,6 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def git_head() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def training_commit(path: str | Path) -> tuple[str, str]:
     """(commit, source): the `Commit:` line of the checkpoint's section (`## <file name>`) in a PROVENANCE.md next
     to it, else git HEAD at export time."""
@@ -173,7 +165,7 @@ def training_commit(path: str | Path) -> tuple[str, str]:
                 except ValueError:
                     shown = prov
                 return m.group(1), f"{shown} (section {path.name})"
-    return git_head(), "git HEAD at export"
+    return git_commit(), "git HEAD at export"
 
 
 # ---------------------------------------------------------------------------------------------- metadata
@@ -209,7 +201,7 @@ def build_metadata(policy: TorchPolicy, env) -> dict:
         commands={k: list(getattr(env_cfg.commands, k)) for k in ("lin_vel_x", "lin_vel_y", "ang_vel_z")},
         checkpoint=Path(ckpt.path).name, checkpoint_sha256=sha256_file(ckpt.path), training_commit=commit,
         training_commit_source=source,
-        exported_with={"export_commit": git_head(), "torch": torch.__version__, "onnx": onnx.__version__,
+        exported_with={"export_commit": git_commit(), "torch": torch.__version__, "onnx": onnx.__version__,
                        "opset": OPSET})
 
 
