@@ -145,7 +145,7 @@ def test_first_step_is_constant_window(kind):
 @pytest.mark.parametrize("kind,history", [("tcn", 0), ("tcn", 20), ("tcn", 100), ("mlp", 0), ("mlp", 12)])
 def test_state_from_history(kind, history):
     """init_state_from_history(past) then steps == forward of the sliding windows over [past, new frames]."""
-    enc, w = _make(kind, history), history + 1
+    enc = _make(kind, history)
     frames = torch.randn(3, history + 25, D)
     with torch.no_grad():
         state = enc.init_state_from_history(frames[:, :history])

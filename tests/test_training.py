@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import torch
@@ -94,7 +93,7 @@ def test_fine_tuning_starts_gently_from_a_trained_teacher(tmp_path):
     """init_from: the learning rate starts where a trained teacher's schedule settles (not 1e-3), features
     that were constant in the old run get identity normalization, and the statistics' memory is cut to one
     iteration of samples."""
-    from legged_lbc.learning.training import FINETUNE_LEARNING_RATE, TeacherRunner
+    from legged_lbc.learning.training import FINETUNE_LEARNING_RATE
 
     cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_flat.yaml",
                       ["env.num_envs=2", "env.num_threads=1", "max_iterations=0"])
