@@ -58,7 +58,6 @@ class StudentModel(nn.Module):
             self.encoder.reset_state(self._state, self._pending, x)
         self._pending = None
         latent, self._state = self.encoder.step(self._state, x)
-        self.last_latent = latent
         return self.mlp(torch.cat([x, latent], dim=-1))
 
     def act_window(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -79,8 +78,8 @@ class StudentModel(nn.Module):
         """Rebuild the streaming caches from (B, history, D) raw past frames (already padded), e.g. after the
         weights changed; the next `forward` consumes the current frame."""
         if self.history == 0:
-            self._state = None
-        elif hasattr(self.encoder, "init_state_from_history"):
+            self._state = None      # nothing to remember: the next forward starts from its frame
+        else:
             self._state = self.encoder.init_state_from_history(self.obs_normalizer(past))
         self._pending = None
 
