@@ -1,13 +1,14 @@
 """The locomotion environment: rsl_rl's `VecEnv` over N MuJoCo quadrupeds stepped in threads.
 
 One step, top to bottom (docs/design.md §1):
-    command → policy action → FTG + IK → joint targets → pushes → actuator (every physics step; motor
-    strength) → MuJoCo (threads) → robot state → terrain queries → observations (encoder bias, noise),
-    rewards, terminations (tile edge = time-out) → curriculum statistics → resets (new tile, randomized
-    episode parameters) → extras.
+    command → policy action → FTG + IK → joint targets → pushes → action delay → actuator (every physics
+    step; motor strength) → MuJoCo (threads) → robot state (and what the robot senses of it: its observation
+    delay ago) → terrain queries → observations (encoder bias, noise), rewards, terminations (tile edge =
+    time-out) → curriculum statistics → resets (new tile, randomized episode parameters) → extras.
 Each stage is one object: terrain (`mdp/terrain_stage.py`; flat ground is a stage that does nothing),
-actions (`mdp/actions.py`), actuator (`actuators/stage.py`), randomization (`mdp/randomization.py`),
-observations (`mdp/observations.py`, laid out by `mdp/observation_terms.py`), rewards, terminations.
+actions (`mdp/actions.py`), latency (`mdp/latency.py`), actuator (`actuators/stage.py`), randomization
+(`mdp/randomization.py`), observations (`mdp/observations.py`, laid out by `mdp/observation_terms.py`),
+rewards, terminations.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from legged_lbc.env_config import EnvConfig
 from legged_lbc.mdp.actions import ActionStage
 from legged_lbc.mdp.commands import CommandSampler, tracking_errors
 from legged_lbc.mdp.history import ObservationHistory
+from legged_lbc.mdp.latency import ActionDelay, ObservationDelay
 from legged_lbc.mdp.observation_terms import ObservationLayout
 from legged_lbc.mdp.observations import ObservationBuilder
 from legged_lbc.mdp.randomization import Randomizer
@@ -66,6 +68,13 @@ class LeggedEnv(VecEnv):
         self.actions_stage = ActionStage.from_robot(cfg.actions, self.robot, n, self.dt)
         self.num_actions = self.actions_stage.num_actions
         self.actuator.attach(self.sim)
+        lat, lat_rng = cfg.latency, np.random.default_rng([cfg.seed, 3])
+        lat.validate()
+        self.action_delay = (ActionDelay(lat.action_steps, n, self.robot.num_joints, cfg.decimation, lat_rng)
+                             if lat.action_steps != [0, 0] else None)
+        self.obs_delay = (ObservationDelay(lat.observation_steps, n, self.robot.model.nq, self.robot.model.nv, lat_rng)
+                          if lat.observation_steps != [0, 0] else None)
+        self.sim.keep_substeps = self.obs_delay is not None
         self.commands = CommandSampler(cfg.commands, n, self.dt, self.rng)
         if self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
@@ -117,12 +126,15 @@ class LeggedEnv(VecEnv):
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self.last_last_actions, self.last_actions = self.last_actions, self.actions
         self.actions = self.actions_stage.clip(actions.detach().cpu().numpy().astype(np.float64))
-        self.joint_targets = self.actions_stage.joint_targets(self.actions, self.state.base_quat,
+        self.joint_targets = self.actions_stage.joint_targets(self.actions, self.sensed.base_quat,
                                                               self.commands.commands)
         self.randomizer.step_pushes(self.dt, self.sim)
-        self.actuator.step(self.joint_targets, self.cfg.decimation)
+        targets = self.joint_targets if self.action_delay is None else self.action_delay.per_substep(self.joint_targets)
+        self.actuator.step(targets, self.cfg.decimation)
+        if self.obs_delay is not None:
+            self.obs_delay.push(*self.sim.substep_qpos_qvel())
         self._read_state()
-        self.obs_builder.update_history(self._measured_q(), self.state.qd, self.joint_targets)
+        self.obs_builder.update_history(self._measured_q(), self.sensed.qd, self.joint_targets)
         self._ep_len += 1
         lin_err, yaw_err = tracking_errors(self.state.lin_vel_b, self.state.ang_vel_b, self.commands.commands)
         self._ep_lin_err += lin_err
@@ -153,8 +165,11 @@ class LeggedEnv(VecEnv):
 
     # ------------------------------------------------------------------ stages
     def _read_state(self) -> None:
-        """Robot state, foot positions (kinematic model + base pose) and terrain scan, once per step."""
+        """Robot state, what the robot senses of it (`sensed`: the state its observation delay ago), foot positions
+        (kinematic model + base pose) and terrain scan, once per step."""
         self.state = RobotState.from_sim(self.sim, self.robot)
+        self.sensed = self.state if self.obs_delay is None else dataclasses.replace(
+            self.state, **RobotState.proprioception(*self.obs_delay.delayed(), self.robot))
         feet_b = self.actions_stage.kin.forward(self.state.q)
         self.foot_pos_w = feet_b @ self.state.base_rot.transpose(0, 2, 1) + self.state.base_pos[:, None]
         self.foot_scan, self.foot_normals = self.obs_builder.foot_scan(self.foot_pos_w, self.terrain)
@@ -162,10 +177,10 @@ class LeggedEnv(VecEnv):
     def _measured_q(self) -> np.ndarray:
         """Joint positions as the encoders report them (with the episode's bias, if randomized)."""
         off = self.randomizer.q_offset
-        return self.state.q if off is None else self.state.q + off
+        return self.sensed.q if off is None else self.sensed.q + off
 
     def _observe(self) -> TensorDict:
-        state = self.state
+        state = self.sensed
         if self.randomizer.q_offset is not None:
             state = dataclasses.replace(state, q=self._measured_q())
         noise = None
@@ -225,6 +240,10 @@ class LeggedEnv(VecEnv):
         qvel[:, :3] = self.rng.uniform(-init.base_lin_vel_noise, init.base_lin_vel_noise, (n, 3))
         qvel[:, 3:6] = self.rng.uniform(-init.base_ang_vel_noise, init.base_ang_vel_noise, (n, 3))
         self.sim.set_state(env_ids, qpos, qvel)
+        if self.action_delay is not None:
+            self.action_delay.reset(env_ids, q)
+        if self.obs_delay is not None:
+            self.obs_delay.reset(env_ids, qpos, qvel)
         self.actuator.reset(env_ids)
         self.actions_stage.reset(env_ids, self.rng)
         self.obs_builder.reset(env_ids)

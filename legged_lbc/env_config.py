@@ -8,6 +8,7 @@ from typing import Any
 from legged_lbc.actuators import ActuatorConfig
 from legged_lbc.config import ConfigError
 from legged_lbc.mdp.ftg import FTGConfig
+from legged_lbc.mdp.latency import LatencyConfig
 from legged_lbc.mdp.randomization import RandomizationConfig
 from legged_lbc.sim.robot import SimConfig
 
@@ -117,6 +118,8 @@ class EnvConfig:
     curriculum: dict[str, Any] = field(default_factory=dict)
     """Overrides of terrains/curriculum.yaml (e.g. {n_evaluate: 5})."""
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    latency: LatencyConfig = field(default_factory=LatencyConfig)
+    """Action and observation delays in physics steps (legged_lbc/mdp/latency.py); off by default."""
     evaluation: bool = False
     """Evaluation layout: unfixed categorical terrain parameters alternate over envs (stairs half up, half down)."""
     terrain_nominal_friction: bool = False
@@ -130,6 +133,7 @@ class EnvConfig:
             raise ConfigError(f"env.num_envs must be >= 1, got {self.num_envs}")
         if self.decimation < 1:
             raise ConfigError(f"env.decimation must be >= 1, got {self.decimation}")
+        self.latency.validate()
         if self.student_history is not None and self.student_history < 0:
             raise ConfigError(f"env.student_history must be >= 0, got {self.student_history}")
 

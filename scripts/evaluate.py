@@ -1,9 +1,13 @@
 #!/usr/bin/env python
 """Evaluate a policy deterministically (no exploration noise) over parallel episodes.
 
+--policy takes a training checkpoint (.pt, teacher or student), an exported .onnx file (run through the
+torch-free deploy runner in our own model, nominal dynamics) or 'ftg' (the floor: the motion primitives with
+zero residuals, in the rough teacher's env).
+
 Commands are drawn by the seed from the evaluation ranges |vx| <= 1.0, |vy| <= 0.5, |wz| <= 1.0 (a new
-one every 5 s), or fixed with --command. Metrics: success_rate (no fall for the whole episode),
-fall_rate, mean_lin_vel_error (|v_xy - v_cmd| in the base frame, m/s) and mean_yaw_rate_error (rad/s),
+one every 5 s), or fixed with --command. Metrics: success_rate (no fall for the whole episode and progress
+along the commands of at least half the commanded distance), fall_rate, mean_lin_vel_error (|v_xy - v_cmd| in the base frame, m/s) and mean_yaw_rate_error (rad/s),
 both averaged over time and episodes, skipping the first second after each command change.
 
 --terrain TYPE[:key=value,...] fixes the terrain (types in terrains/*.yaml; unset parameters take their
@@ -12,7 +16,7 @@ is 0.6 m/s forward, across the features, and success also needs progress along t
 at least half the commanded speed x the time (mean_progress_m is reported). With ωz = 0 commanded, ωz steers
 back to the start heading, ωz = heading_gain x heading error (legged_gym's heading command; --no-heading-hold
 keeps ωz = 0 except on stairs, which steer to the stair direction as in training). --push N holds a lateral
-N-newton force on the base for 5 s in the middle of the episodes. On terrain, slow_rate is the share of episodes
+N-newton force on the base in the middle of the episodes, for --push-duration seconds (default 5). On terrain, slow_rate is the share of episodes
 that did not fall but progressed too little; --per-episode FILE.csv writes each episode's success, fall time,
 progress and lowest foot friction (which episodes fail, and how).
 
@@ -28,6 +32,8 @@ Examples:
   python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \
       --terrain stairs:step_height=0.12,step_width=0.3 --terrain flat --both-protocols --markdown table.md
   python scripts/evaluate.py --policy export/anymal_c/teacher_flat.pt --terrain flat --episodes 64 --seconds 10
+  python scripts/evaluate.py --policy export/anymal_c/student.onnx --policy ftg --terrain flat
+  python scripts/evaluate.py --policy export/anymal_c/student.pt --terrain flat --nominal env.latency.action_steps=[2,2]
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain stairs:step_height=0.1,step_width=0.3
   python scripts/evaluate.py --policy runs/rough/model_2000.pt --terrain hills:amplitude=1.0 --push 150
   python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --terrain hills:amplitude=1.0 --per-episode h.csv
@@ -43,22 +49,24 @@ import sys
 from pathlib import Path
 
 from legged_lbc.config import ConfigError
-from legged_lbc.env import LeggedEnv
 from legged_lbc.eval.compare import compare_policies, markdown_table
-from legged_lbc.eval.evaluation import eval_env_config, evaluate, parse_command
+from legged_lbc.eval.evaluation import PUSH_DURATION_S, parse_command
+from legged_lbc.eval.policies import ONNX, check_policies, evaluate_policy, policy_kind
 from legged_lbc.learning.checkpoint import CheckpointError
-from legged_lbc.learning.policy import checkpoint_train_config, load_policy
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True, action="append",
-                        help="teacher or student checkpoint (.pt); repeat to compare several side by side")
+                        help="a teacher or student checkpoint (.pt), an exported .onnx or 'ftg'; repeat to compare "
+                             "several side by side")
     parser.add_argument("--terrain", action="append",
                         help="flat (default, a plane) or a terrain spec TYPE[:key=value,...], "
                              "e.g. stairs:step_height=0.12,step_width=0.3; repeat for several")
     parser.add_argument("--push", type=float, default=0.0, metavar="N",
-                        help="lateral force (N) on the base for 5 s mid-episode")
+                        help="lateral force (N) on the base mid-episode")
+    parser.add_argument("--push-duration", type=float, default=PUSH_DURATION_S, metavar="S",
+                        help=f"how long --push acts (s; default {PUSH_DURATION_S:g})")
     parser.add_argument("--episodes", type=int, default=64)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
@@ -88,12 +96,12 @@ def main(argv: list[str] | None = None) -> int:
             suite = load_suite(args.suite)
             for p in args.policy:
                 if not args.mjcf:
-                    checkpoint_train_config(p)
+                    check_policies([p])
                 elif not (p.endswith(".onnx") and Path(p).is_file()):
                     raise ConfigError(f"--mjcf runs exported policies: '{p}' is not an existing .onnx file")
             if args.mjcf and not Path(args.mjcf).is_file():
                 raise ConfigError(f"--mjcf '{args.mjcf}' does not exist")
-        except (ConfigError, CheckpointError) as exc:
+        except (ConfigError, CheckpointError, ValueError) as exc:
             parser.error(str(exc))
         run_suite(suite, args.policy, args.out, mjcf=args.mjcf)
         print(f"wrote {args.out}/report.json, report.md and plots")
@@ -108,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
                 if is_curriculum or len(specs) != 1:
                     raise ConfigError(f"--terrain must be one terrain spec TYPE[:key=value,...], got {terrain!r}")
         command = parse_command(args.command)
-        cfgs = [checkpoint_train_config(p, args.overrides) for p in args.policy]
+        if args.push_duration <= 0:
+            raise ConfigError(f"--push-duration must be > 0 s, got {args.push_duration:g}")
+        cfgs = check_policies(args.policy, args.overrides)
     except (ConfigError, CheckpointError, ValueError) as exc:
         parser.error(str(exc))
     protocols = ["randomized", "nominal"] if args.both_protocols else ["nominal" if args.nominal else "randomized"]
@@ -116,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.per_episode:
             parser.error("--per-episode takes one policy on one terrain")
         report = compare_policies(args.policy, terrains, protocols, args.episodes, args.seconds, args.seed, command,
-                                  args.push, not args.no_heading_hold, args.overrides,
+                                  args.push, not args.no_heading_hold, args.overrides, args.push_duration,
                                   on_result=lambda t, pr, p, r: print(f"{t} ({pr}) {p}: success {r.success_rate:.3f}",
                                                                       flush=True))
         table = markdown_table(report)
@@ -126,14 +136,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             Path(args.json).write_text(json.dumps(report, indent=2))
         return 0
+    if policy_kind(args.policy[0]) == ONNX and not args.nominal:
+        print(f"note: {args.policy[0]} runs through the deploy runner with nominal dynamics", file=sys.stderr)
     try:
-        env = LeggedEnv(eval_env_config(cfgs[0].env, args.episodes, args.seconds, args.seed, terrain=terrains[0],
-                                        nominal=args.nominal))
-        policy = load_policy(args.policy[0], env)
+        outcome = evaluate_policy(args.policy[0], cfgs[0], args.episodes, args.seconds, args.seed, terrains[0],
+                                  command, args.push, not args.no_heading_hold, args.nominal,
+                                  push_duration_s=args.push_duration)
     except (ConfigError, CheckpointError) as exc:
         parser.error(str(exc))
-    outcome = evaluate(env, policy, args.seconds, command, push=args.push, hold_heading=not args.no_heading_hold)
-    env.close()
     result = outcome.as_dict()
     print(json.dumps(result, indent=2))
     if args.json:

@@ -58,16 +58,20 @@ class ActuatorStage:
         sim.set_callback(StepCallback(act.userdata_rows(), act.begin_step, applied_ctrl))
 
     def step(self, joint_targets: np.ndarray, substeps: int) -> None:
-        """Advance the physics by `substeps` steps towards `joint_targets` (N, joints), canonical order."""
+        """Advance the physics by `substeps` steps towards `joint_targets` (N, joints), canonical order, or
+        towards one set per physics step (N, substeps, joints: delayed targets, `mdp/latency.py`)."""
         r = self.robot
+        per_step = joint_targets.ndim == 3
         if self.native:
-            ctrl = np.empty((self.num_envs, r.model.nu))
-            ctrl[:, r.ctrl_idx] = joint_targets
+            ctrl = np.empty((self.num_envs, substeps, r.model.nu) if per_step else (self.num_envs, r.model.nu))
+            ctrl[..., r.ctrl_idx] = joint_targets
             self.sim.step_native(ctrl, substeps)
             return
+        substep = iter(range(substeps))
 
         def torque(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-            tau = self.model.compute_torque(joint_targets, qpos[:, r.qpos_idx], qvel[:, r.qvel_idx])
+            target = joint_targets[:, next(substep)] if per_step else joint_targets
+            tau = self.model.compute_torque(target, qpos[:, r.qpos_idx], qvel[:, r.qvel_idx])
             if self.strength is not None:
                 tau = tau * self.strength
             ctrl = np.empty_like(tau)

@@ -26,7 +26,7 @@ from legged_lbc.sim.kinematics import LegKinematics
 
 METADATA_KEY = "legged_lbc"
 """The one `metadata_props` key of an exported policy."""
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """Version of `METADATA_SCHEMA`; bump it when a key is added, removed or changes meaning."""
 STUDENT, TEACHER = "student", "teacher"
 
@@ -76,6 +76,9 @@ METADATA_SCHEMA: dict[str, str] = {
                       "the leg geometry the analytic IK needs, in the base frame",
     "commands": "{lin_vel_x, lin_vel_y, ang_vel_z}: the [low, high] ranges the policy was trained on "
                 "[m/s, m/s, rad/s], base heading frame",
+    "latency": "{action_steps, observation_steps, physics_timestep_s, action_ms, observation_ms}: the delays the "
+               "policy was trained with ([low, high] physics steps drawn per episode, and the same in ms; "
+               "legged_lbc/mdp/latency.py): joint targets reaching the drives late, measurements that are old",
     "checkpoint": "file name of the exported checkpoint",
     "checkpoint_sha256": "sha256 of the exported checkpoint file",
     "training_commit": "git commit the checkpoint was trained on",
@@ -85,8 +88,8 @@ METADATA_SCHEMA: dict[str, str] = {
 }
 """Every key of the metadata JSON and what it means (version FORMAT_VERSION)."""
 
-KNOWN_VERSIONS = {1: frozenset(METADATA_SCHEMA)}
-"""The key set of each format version this code reads."""
+KNOWN_VERSIONS = {1: frozenset(METADATA_SCHEMA) - {"latency"}, 2: frozenset(METADATA_SCHEMA)}
+"""The key set of each format version this code reads (version 1: before `latency`, trained without delay)."""
 
 
 class ContractError(ValueError):
@@ -162,6 +165,13 @@ class PolicyMetadata:
     @property
     def kind(self) -> str:
         return self.data["model_kind"]
+
+    @property
+    def latency(self) -> dict:
+        """The delays the policy was trained for (a version-1 file: none)."""
+        return self.data.get("latency") or {"action_steps": [0, 0], "observation_steps": [0, 0],
+                                              "physics_timestep_s": float(self.data["sim_timestep"]),
+                                              "action_ms": [0.0, 0.0], "observation_ms": [0.0, 0.0]}
 
     @property
     def input_names(self) -> list[str]:

@@ -199,6 +199,7 @@ def build_metadata(policy: TorchPolicy, env) -> dict:
         actions=asdict(env_cfg.actions),
         leg_kinematics={f.name: getattr(kin, f.name) for f in fields(LegKinematics)},
         commands={k: list(getattr(env_cfg.commands, k)) for k in ("lin_vel_x", "lin_vel_y", "ang_vel_z")},
+        latency=env_cfg.latency.as_metadata(env_cfg.sim.timestep),
         checkpoint=Path(ckpt.path).name, checkpoint_sha256=sha256_file(ckpt.path), training_commit=commit,
         training_commit_source=source,
         exported_with={"export_commit": git_commit(), "torch": torch.__version__, "onnx": onnx.__version__,

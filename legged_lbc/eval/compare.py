@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-from legged_lbc.eval.evaluation import EvalResult, evaluate_checkpoint
-from legged_lbc.learning.policy import checkpoint_train_config
+from legged_lbc.eval.evaluation import PUSH_DURATION_S, EvalResult
+from legged_lbc.eval.policies import evaluate_policy, policy_env_config
 
 PROTOCOLS = {"randomized": False, "nominal": True}
 """Evaluation protocol → `nominal` flag (docs/design.md §9)."""
@@ -16,16 +16,22 @@ PROTOCOLS = {"randomized": False, "nominal": True}
 def compare_policies(policies: list[str], terrains: list[str], protocols: list[str], episodes: int, seconds: float,
                      seed: int, command: tuple[float, float, float] | None = None, push: float = 0.0,
                      hold_heading: bool = True, overrides: list[str] | None = None,
+                     push_duration_s: float = PUSH_DURATION_S,
                      on_result: Callable[[str, str, str, EvalResult], None] | None = None) -> dict:
     """{"policies": [...], "results": [{terrain, protocol, policy, metrics}, ...]}; every policy runs in its own
-    checkpoint's env config with the same seed, so the episodes (tiles, commands, initial states) are the same."""
+    checkpoint's env config with the same seed, so the episodes (tiles, commands, initial states) are the same.
+    An `.onnx` policy runs through the deploy runner with nominal dynamics (`eval/policies.py`): under the randomized
+    protocol its cell is left out."""
     results = []
     for terrain in terrains:
         for protocol in protocols:
             for path in policies:
-                env_cfg = checkpoint_train_config(path, overrides).env
-                r = evaluate_checkpoint(path, env_cfg, episodes, seconds, seed, terrain=terrain, command=command,
-                                        push=push, hold_heading=hold_heading, nominal=PROTOCOLS[protocol])
+                env_cfg = policy_env_config(path, overrides)
+                if env_cfg is None and not PROTOCOLS[protocol]:
+                    continue
+                r = evaluate_policy(path, env_cfg, episodes, seconds, seed, terrain=terrain, command=command,
+                                    push=push, hold_heading=hold_heading, nominal=PROTOCOLS[protocol],
+                                    push_duration_s=push_duration_s)
                 results.append({"terrain": terrain, "protocol": protocol, "policy": path, "metrics": r.as_dict(),
                                 "walks": r.walks()})
                 if on_result is not None:
@@ -41,7 +47,7 @@ def policy_labels(paths: list[str]) -> list[str]:
 
 def _cell(entry: dict) -> str:
     m = entry["metrics"]
-    if "mean_progress_m" in m:   # terrain: success, with falls
+    if "terrain" in m:   # terrain: success, with falls
         return f"{m['success_rate']:.2f} (falls {m['fall_rate']:.2f})"
     mark = "walks" if entry["walks"] else "no"
     return (f"{m['success_rate']:.2f}; lin {m['mean_lin_vel_error']:.3f}, yaw {m['mean_yaw_rate_error']:.3f}, "

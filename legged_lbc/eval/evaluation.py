@@ -1,11 +1,15 @@
 """Deterministic evaluation of a policy: episodes in parallel envs, commands from the evaluation ranges
 (one every 5 s, drawn by the seed) or fixed, and the walking metrics.
 
-On heightfield terrain the default command is 0.6 m/s forward (across stairs), and an episode succeeds when
-the robot does not fall and progresses along the commanded direction by at least half the commanded speed
-× the evaluation time (reaching the tile's edge ends its episode early, as a success if far enough).
-A straight command (ωz = 0) there steers ωz back to the start heading, as legged_gym's heading command.
-An optional lateral push (N) is held on the base for 5 s in the middle of the episodes. `EvalResult.per_episode`
+An episode succeeds when the robot does not fall and progresses along the commanded direction by at least half
+the commanded distance. On heightfield terrain the default command is 0.6 m/s forward (across stairs), progress
+is the base's displacement along the start direction (reaching the tile's edge ends its episode early, as a
+success if far enough), and a straight command (ωz = 0) steers ωz back to the start heading, as legged_gym's
+heading command. On flat ground progress is the base velocity along each step's commanded direction,
+integrated, against the commanded distance (the speed's integral), both skipping the first second after each
+command change as the tracking errors do: standing still under a walking command fails.
+An optional lateral push (N) is held on the base for `push_duration_s` (5 s by default) in the middle of the
+episodes. `EvalResult.per_episode`
 keeps each episode's outcome (fall time, progress, lowest foot friction) for failure analysis.
 
 By default the evaluation keeps the policy's training randomization (friction, mass, motor strength, encoder
@@ -24,6 +28,7 @@ from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.mdp.commands import tracking_errors
 from legged_lbc.sim.math3d import yaw_of
+from legged_lbc.mdp.latency import LatencyConfig
 from legged_lbc.mdp.randomization import RandomizationConfig
 
 EVAL_RANGES = {"lin_vel_x": [-1.0, 1.0], "lin_vel_y": [-0.5, 0.5], "ang_vel_z": [-1.0, 1.0]}
@@ -53,7 +58,8 @@ class EvalResult:
     nominal: bool | None = None
     """True: nominal dynamics (no domain randomization, tiles at their mean friction); None: as trained."""
     slow_rate: float | None = None
-    """Terrain: share of episodes without a fall whose progress stayed below the success bar."""
+    """Share of episodes without a fall whose progress stayed below the success bar."""
+    push_duration_s: float | None = None
     per_episode: dict[str, list] | None = field(default=None, repr=False)
     """Per episode: success, fall_time_s (None: no fall), min_foot_friction and, on terrain, progress_m."""
 
@@ -64,7 +70,7 @@ class EvalResult:
                 and self.fall_rate < WALK_CRITERION["fall_rate"])
 
     def as_dict(self) -> dict:
-        """The metrics; terrain/progress/push keys only where they apply (flat output is unchanged)."""
+        """The metrics; terrain/push keys only where they apply."""
         return {k: v for k, v in self.__dict__.items() if v is not None and k != "per_episode"}
 
 
@@ -72,12 +78,13 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
                     terrain: str | None = None, nominal: bool = False) -> EnvConfig:
     """The training env config turned into an evaluation one: one episode per env, no timeouts, no random
     pushes; `terrain` (flat or a spec `TYPE[:key=value,...]`) replaces the training terrain. `nominal`: no
-    domain randomization at all and every terrain tile at its type's mean friction."""
+    domain randomization at all (no latency either) and every terrain tile at its type's mean friction."""
     import copy
 
     cfg = copy.deepcopy(base)
     if nominal:
         cfg.randomization = RandomizationConfig()     # everything off
+        cfg.latency = LatencyConfig()
         cfg.terrain_nominal_friction = True
     if terrain is not None:
         cfg.terrain = terrain
@@ -95,10 +102,11 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
 def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, seed: int, terrain: str | None = None,
                         command: tuple[float, float, float] | None = None, push: float = 0.0,
                         hold_heading: bool = True, nominal: bool = False,
-                        adjust: Callable[[EnvConfig], None] | None = None) -> EvalResult:
+                        adjust: Callable[[EnvConfig], None] | None = None, push_duration_s: float = PUSH_DURATION_S,
+                        make_policy: Callable[[LeggedEnv], Callable] | None = None) -> EvalResult:
     """`evaluate` the policy saved at `path` in a fresh evaluation env built from `base` (its training env config,
     with any overrides) by `eval_env_config`, then changed by `adjust` (e.g. a fixed friction or payload); the
-    env is closed afterwards."""
+    env is closed afterwards. `make_policy(env)` replaces loading `path` (the `ftg` floor row)."""
     from legged_lbc.learning.policy import load_policy
 
     cfg = eval_env_config(base, episodes, seconds, seed, terrain, nominal)
@@ -106,15 +114,19 @@ def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, se
         adjust(cfg)
     env = LeggedEnv(cfg)
     try:
-        return evaluate(env, load_policy(path, env), seconds, command, push=push, hold_heading=hold_heading)
+        policy = make_policy(env) if make_policy is not None else load_policy(path, env)
+        return evaluate(env, policy, seconds, command, push=push, hold_heading=hold_heading,
+                        push_duration_s=push_duration_s)
     finally:
         env.close()
 
 
 def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float, float] | None = None,
-             on_step=None, push: float = 0.0, hold_heading: bool = True) -> EvalResult:
+             on_step=None, push: float = 0.0, hold_heading: bool = True,
+             push_duration_s: float = PUSH_DURATION_S) -> EvalResult:
     """Run every env of `env` for `seconds` from a fresh reset; an env that falls counts as failed and
-    its later samples are ignored. `push` (N): lateral force on the base for 5 s mid-episode. `hold_heading`:
+    its later samples are ignored. `push` (N): lateral force on the base for `push_duration_s` mid-episode
+    (an impulse of push × push_duration_s). `hold_heading`:
     on terrain, a command with ωz = 0 steers ωz back to the start heading (stairs always do, as in training)."""
     n = env.num_envs
     terrain = env.terrain_stage.heightfield
@@ -130,8 +142,8 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
     friction = env.friction.min(axis=1)      # a new array: this episode's (a fall resets the env and redraws it)
     fall_time = np.full(n, np.nan)
     steps = int(round(seconds / env.dt))
-    push_on = int(round(max(0.0, seconds - PUSH_DURATION_S) / 2 / env.dt)) if push else -1
-    push_off = push_on + int(round(PUSH_DURATION_S / env.dt)) if push else -1
+    push_on = int(round(max(0.0, seconds - push_duration_s) / 2 / env.dt)) if push else -1
+    push_off = push_on + max(1, int(round(push_duration_s / env.dt))) if push else -1
     if terrain:
         start = env.state.base_pos[:, :2].copy()
         speed = np.linalg.norm(env.commands.commands[:, :2], axis=1)
@@ -139,8 +151,9 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
         cmd_h = env.commands.commands[:, :2] / np.maximum(speed, 1e-9)[:, None]
         direction = np.stack([np.cos(yaw) * cmd_h[:, 0] - np.sin(yaw) * cmd_h[:, 1],
                               np.sin(yaw) * cmd_h[:, 0] + np.cos(yaw) * cmd_h[:, 1]], axis=1)
-        progress = np.zeros(n)
         finished = np.zeros(n, dtype=bool)
+    progress = np.zeros(n)
+    commanded = np.zeros(n)
     fell = np.zeros(n, dtype=bool)
     since_change = np.zeros(n)
     lin_err_sum = yaw_err_sum = 0.0
@@ -166,6 +179,12 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
             progress[live] = np.sum((env.state.base_pos[live, :2] - start[live]) * direction[live], axis=1)
             finished |= dones.numpy()
             valid &= ~finished
+        else:   # flat: velocity along each step's command against the commanded distance (as the errors: not
+            live = valid   # in the first second after a command change, nor after a fall)
+            cmd_speed = np.linalg.norm(cmd[:, :2], axis=1)
+            along = np.sum(env.state.lin_vel_b[:, :2] * cmd[:, :2], axis=1) / np.maximum(cmd_speed, 1e-9)
+            progress[live] += along[live] * env.dt
+            commanded[live] += cmd_speed[live] * env.dt
         lin_err, yaw_err = tracking_errors(env.state.lin_vel_b, env.state.ang_vel_b, cmd)
         lin_err_sum += float(lin_err[valid].sum())
         yaw_err_sum += float(yaw_err[valid].sum())
@@ -184,10 +203,14 @@ def evaluate(env: LeggedEnv, policy, seconds: float, command: tuple[float, float
                                     "min_foot_friction": friction.tolist()}
     if terrain:
         far_enough = progress >= PROGRESS_SHARE * speed * seconds
-        extra.update(terrain=env.cfg.terrain, mean_progress_m=float(progress.mean()), holds_heading=bool(holds),
-                     slow_rate=float(np.mean(~fell & ~far_enough)))
-        success &= far_enough
-        per_episode["progress_m"] = progress.tolist()
+        extra.update(terrain=env.cfg.terrain, holds_heading=bool(holds))
+    else:
+        far_enough = progress >= PROGRESS_SHARE * commanded - 1e-9
+    extra.update(mean_progress_m=float(progress.mean()), slow_rate=float(np.mean(~fell & ~far_enough)))
+    if push:
+        extra["push_duration_s"] = float(push_duration_s)
+    success &= far_enough
+    per_episode["progress_m"] = progress.tolist()
     per_episode["success"] = success.tolist()
     return EvalResult(success_rate=float(np.mean(success)), fall_rate=float(np.mean(fell)),
                       mean_lin_vel_error=lin_err_sum / max(count, 1), mean_yaw_rate_error=yaw_err_sum / max(count, 1),

@@ -48,7 +48,7 @@ from legged_lbc.actuators.stage import ActuatorStage
 from legged_lbc.deploy.contract import TEACHER
 from legged_lbc.deploy.runner import PolicyRunner
 from legged_lbc.env_config import CommandConfig, InitStateConfig
-from legged_lbc.eval.evaluation import COMMAND_PERIOD_S, EVAL_RANGES, EvalResult, evaluate
+from legged_lbc.eval.evaluation import COMMAND_PERIOD_S, EVAL_RANGES, PUSH_DURATION_S, EvalResult, evaluate
 from legged_lbc.eval.sim2sim_model import ForeignRobot, load_foreign_robot, matrix_to_quat, quat_multiply
 from legged_lbc.eval.sim2sim_spec import Sim2SimError, build_foreign_spec, show_collision_geoms
 from legged_lbc.mdp.commands import CommandSampler
@@ -279,14 +279,16 @@ class Sim2SimResult(EvalResult):
 def run_sim2sim(policy: str | Path, mjcf: str | Path | mujoco.MjSpec = OURS, terrain: str = "flat", episodes: int = 8,
                 seconds: float = 10.0, seed: int = 0, command: tuple[float, float, float] | None = None,
                 hold_heading: bool = True, timestep: float | None = None, num_threads: int | None = None,
-                on_step: Callable[[Sim2SimEnv], None] | None = None, push: float = 0.0):
+                on_step: Callable[[Sim2SimEnv], None] | None = None, push: float = 0.0,
+                push_duration_s: float = PUSH_DURATION_S):
     """Evaluate the ONNX `policy` in the model `mjcf` (a path, an MjSpec or OURS) for `episodes` robots × `seconds`,
     with evaluate.py's protocol (`terrain`: 'flat' or one spec TYPE[:key=value,...]; `command`: fixed vx, vy, wz;
-    `push`: a lateral force on the base for 5 s mid-episode [N]).
+    `push`: a lateral force on the base for `push_duration_s` mid-episode [N]).
     Returns a `Sim2SimResult` (an `EvalResult` with `model`: the other model's facts)."""
     env = Sim2SimEnv(policy, mjcf, episodes, terrain, seed, timestep, num_threads)
     try:
-        result = evaluate(env, env.policy(), seconds, command, on_step=on_step, hold_heading=hold_heading, push=push)
+        result = evaluate(env, env.policy(), seconds, command, on_step=on_step, hold_heading=hold_heading, push=push,
+                          push_duration_s=push_duration_s)
     finally:
         env.close()
     model = {**env.robot.info, "actuator": dict(env.meta["actuator"]), "substeps": env.substeps,

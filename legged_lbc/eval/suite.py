@@ -1,7 +1,10 @@
-"""The evaluation suite: policies side by side over terrain difficulty, commanded speed, lateral pushes, foot
-friction, payload and observation noise, with each evaluation protocol, all on the same seeded episodes.
-Writes `report.json`, `report.md` (tables) and one PNG per axis (one line per policy, solid = randomized,
-dashed = nominal). The grid is `configs/eval_suite.yaml` (`SuiteConfig`); bad files fail before any simulation."""
+"""The evaluation suite: policies side by side over terrain difficulty, commanded speed, lateral push impulses,
+foot friction, payload, observation noise, latency and drives the policy was not trained on, with each evaluation
+protocol, all on the same seeded episodes. Every row reports success (no fall and progress ≥ half the commanded
+distance, `eval/evaluation.py`) and tracking error. Writes `report.json`, `report.md` (tables,
+`eval/suite_report.py`) and PNGs (`eval/suite_plots.py`: success and tracking per axis, one line per policy,
+solid = randomized, dashed = nominal). The grid is `configs/eval_suite.yaml` (`SuiteConfig`); bad files fail
+before any simulation."""
 
 from __future__ import annotations
 
@@ -10,17 +13,24 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from legged_lbc.actuators.base import ActuatorConfig, resolve_path
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.eval.compare import PROTOCOLS, policy_labels
+from legged_lbc.eval.compare import PROTOCOLS
 from legged_lbc.eval.difficulty import SWEEPS
-from legged_lbc.eval.evaluation import TERRAIN_COMMAND, evaluate_checkpoint
-from legged_lbc.learning.checkpoint import Checkpoint
-from legged_lbc.learning.policy import checkpoint_train_config
+from legged_lbc.eval.evaluation import TERRAIN_COMMAND
+from legged_lbc.eval.policies import ONNX, evaluate_policy, policy_env_config, policy_kind
+from legged_lbc.mdp.latency import fixed_latency
 from legged_lbc.mdp.observation_terms import DEFAULT_NOISE
 
 FLAT_COMMAND = TERRAIN_COMMAND
-"""The flat-ground axes (push, friction, payload, noise) walk 0.6 m/s forward."""
+"""The flat-ground axes (push, friction, payload, noise, latency) walk 0.6 m/s forward."""
+DRIVE_TASKS = {"drive_flat": ("flat", None),
+               "drive_stairs": ("stairs:step_height=0.10,step_width=0.3,direction=up", None)}
+"""The unseen-drive axes: flat ground with random commands (tracking) and stairs 0.10 m up."""
+OWN_DRIVE = "own"
+"""The drive axes' first value: the policy's own training actuator."""
+DRIVE_TYPES = ("pd", "sea", "net", "reference_mlp", "reference_lstm")
 
 
 @dataclass
@@ -33,10 +43,16 @@ class SuiteConfig:
     """Difficulty sweeps (legged_lbc/eval/difficulty.py): hills, steps, stairs_up, stairs_down."""
     terrain_levels: int = 5
     speeds_mps: list[float] = field(default_factory=lambda: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2])
-    pushes_n: list[float] = field(default_factory=lambda: [0.0, 50.0, 100.0, 150.0])
+    push_impulses_ns: list[float] = field(default_factory=lambda: [0.0, 50.0, 100.0, 150.0, 200.0, 250.0])
+    """Lateral pushes as impulses [N·s]: a force of impulse / push_duration_s held for push_duration_s."""
+    push_duration_s: float = 0.5
     friction: list[float] = field(default_factory=lambda: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2])
     payload_kg: list[float] = field(default_factory=lambda: [0.0, 5.0, 10.0, 15.0])
     noise_scale: list[float] = field(default_factory=lambda: [1.0, 2.0, 3.0])
+    latency_ms: list[float] = field(default_factory=lambda: [0.0, 10.0, 20.0, 40.0])
+    """Sensing-to-actuation latency, half as observation and half as action delay (mdp/latency.py)."""
+    drives: list[str] = field(default_factory=list)
+    """Actuators in place of the training one, `TYPE:PATH` (e.g. reference_lstm:FILE.pt); [] skips the drive axes."""
 
     def validate(self) -> None:
         bad = [t for t in self.terrains if t not in SWEEPS]
@@ -47,16 +63,39 @@ class SuiteConfig:
             raise ConfigError(f"suite protocols {bad} are unknown; valid: {list(PROTOCOLS)}")
         checks = {"episodes": self.episodes >= 1, "seconds": self.seconds > 0, "terrain_levels": self.terrain_levels >= 2,
                   "speeds_mps": all(0 < v <= 2.0 for v in self.speeds_mps),
-                  "pushes_n": all(0 <= f <= 1000 for f in self.pushes_n),
+                  "push_impulses_ns": all(0 <= f <= 500 for f in self.push_impulses_ns),
+                  "push_duration_s": 0 < self.push_duration_s <= 5.0,
                   "friction": all(0 < m <= 3.0 for m in self.friction),
                   "payload_kg": all(0 <= m <= 50 for m in self.payload_kg),
-                  "noise_scale": all(0 <= k <= 10 for k in self.noise_scale)}
+                  "noise_scale": all(0 <= k <= 10 for k in self.noise_scale),
+                  "latency_ms": all(0 <= v <= 200 for v in self.latency_ms)}
         ranges = {"episodes": ">= 1", "seconds": "> 0", "terrain_levels": ">= 2", "speeds_mps": "in (0, 2] m/s",
-                  "pushes_n": "in [0, 1000] N", "friction": "in (0, 3]", "payload_kg": "in [0, 50] kg",
-                  "noise_scale": "in [0, 10]"}
+                  "push_impulses_ns": "in [0, 500] N·s", "push_duration_s": "in (0, 5] s",
+                  "friction": "in (0, 3]", "payload_kg": "in [0, 50] kg", "noise_scale": "in [0, 10]",
+                  "latency_ms": "in [0, 200] ms"}
         bad = [f"{k} ({ranges[k]})" for k, ok in checks.items() if not ok]
         if bad:
             raise ConfigError(f"suite values out of range: {', '.join(bad)}")
+        for ms in self.latency_ms:
+            fixed_latency(ms, 0.005)
+        for spec in self.drives:
+            drive_config(spec)
+
+
+def drive_config(spec: str) -> ActuatorConfig:
+    """`TYPE:PATH` → the actuator config; an unknown type or a missing file is refused naming it."""
+    kind, sep, path = spec.partition(":")
+    if not sep or kind not in DRIVE_TYPES:
+        raise ConfigError(f"suite drive '{spec}' must be TYPE:PATH with TYPE one of {list(DRIVE_TYPES)}")
+    if not Path(resolve_path(path)).is_file():
+        raise ConfigError(f"suite drive file '{path}' does not exist (the reference drives live in "
+                          f"../shared/reference/actuators/; `drives: []` skips the drive axes)")
+    return ActuatorConfig(type=kind, path=path)
+
+
+def drive_label(spec: str) -> str:
+    """A drive's name in tables: its file's stem (`own`: the policy's training actuator)."""
+    return spec if spec == OWN_DRIVE else Path(spec.partition(":")[2]).stem
 
 
 def load_suite(path: str | Path) -> SuiteConfig:
@@ -69,12 +108,18 @@ class Job:
     """One cell of the grid: an axis value under one protocol."""
 
     axis: str
-    value: float
+    value: float | str
     protocol: str
     terrain: str = "flat"
     command: tuple[float, float, float] | None = None
     push: float = 0.0
+    push_duration_s: float = 5.0
     adjust: Callable[[EnvConfig], None] | None = None
+
+    @property
+    def changes_env(self) -> bool:
+        """True where the job edits the env (an exported policy cannot run it: friction, payload, noise, ...)."""
+        return self.adjust is not None
 
 
 def _friction(mu: float) -> Callable[[EnvConfig], None]:
@@ -98,6 +143,22 @@ def _noise(scale: float) -> Callable[[EnvConfig], None]:
     return adjust
 
 
+def _latency(ms: float) -> Callable[[EnvConfig], None]:
+    def adjust(cfg: EnvConfig) -> None:
+        cfg.latency = fixed_latency(ms, cfg.sim.timestep)
+    return adjust
+
+
+def _drive(spec: str) -> Callable[[EnvConfig], None] | None:
+    if spec == OWN_DRIVE:
+        return None
+    actuator = drive_config(spec)
+
+    def adjust(cfg: EnvConfig) -> None:
+        cfg.actuator = replace(actuator)
+    return adjust
+
+
 def suite_jobs(cfg: SuiteConfig) -> list[Job]:
     jobs = []
     for protocol in cfg.protocols:
@@ -105,10 +166,16 @@ def suite_jobs(cfg: SuiteConfig) -> list[Job]:
             sweep = SWEEPS[name]
             jobs += [Job(name, v, protocol, terrain=sweep.spec(v)) for v in sweep.values(cfg.terrain_levels)]
         jobs += [Job("speed", v, protocol, command=(v, 0.0, 0.0)) for v in cfg.speeds_mps]
-        jobs += [Job("push", f, protocol, command=FLAT_COMMAND, push=f) for f in cfg.pushes_n]
+        jobs += [Job("push", j, protocol, command=FLAT_COMMAND, push=j / cfg.push_duration_s,
+                     push_duration_s=cfg.push_duration_s) for j in cfg.push_impulses_ns]
         jobs += [Job("friction", m, protocol, command=FLAT_COMMAND, adjust=_friction(m)) for m in cfg.friction]
         jobs += [Job("payload", m, protocol, command=FLAT_COMMAND, adjust=_payload(m)) for m in cfg.payload_kg]
         jobs += [Job("noise", k, protocol, command=FLAT_COMMAND, adjust=_noise(k)) for k in cfg.noise_scale]
+        jobs += [Job("latency", ms, protocol, command=FLAT_COMMAND, adjust=_latency(ms)) for ms in cfg.latency_ms]
+        if cfg.drives:
+            for axis, (terrain, command) in DRIVE_TASKS.items():
+                jobs += [Job(axis, drive_label(d), protocol, terrain=terrain, command=command, adjust=_drive(d))
+                         for d in [OWN_DRIVE, *cfg.drives]]
     return jobs
 
 
@@ -116,84 +183,53 @@ MJCF_AXES = ("hills", "steps", "stairs_up", "stairs_down", "speed", "push")
 """The axes a policy runs in another MuJoCo model (sim-to-sim: nominal dynamics only)."""
 
 
+def _runs(policy: str, job: Job, mjcf: str | None) -> bool:
+    """Whether `policy` runs `job`: an exported policy (here or in another model) only nominal, unchanged envs."""
+    onnx = mjcf is not None or policy_kind(policy) == ONNX
+    return not onnx or (PROTOCOLS[job.protocol] and not job.changes_env and (mjcf is None or job.axis in MJCF_AXES))
+
+
 def run_suite(cfg: SuiteConfig, policies: list[str], out_dir: str | Path, progress: bool = True,
               mjcf: str | None = None) -> dict:
-    """Evaluate every policy on every job; write report.json, report.md and the plots into `out_dir`. With
-    `mjcf`, the policies are ONNX files run through the deploy runner in that model (`eval/sim2sim.py`), on the
-    terrain, speed and push axes with nominal dynamics."""
+    """Evaluate every policy on every job; write report.json, report.md and the plots into `out_dir`. Policies
+    are checkpoints, `.onnx` files (through the deploy runner in our model: the nominal rows that do not edit the
+    env) or `ftg` (`eval/policies.py`). With `mjcf`, the policies are ONNX files run through the deploy runner in
+    that model (`eval/sim2sim.py`), on the terrain, speed and push axes with nominal dynamics."""
     from tqdm import tqdm
 
     for p in policies:      # bad paths or kinds fail before any simulation
-        if mjcf is None:
-            Checkpoint.load(p)
-        elif not str(p).endswith(".onnx") or not Path(p).is_file():
+        if mjcf is not None and (not str(p).endswith(".onnx") or not Path(p).is_file()):
             raise ConfigError(f"--mjcf runs exported policies: '{p}' is not an existing .onnx file "
                               f"(export it with scripts/export_onnx.py)")
-    envs = {p: checkpoint_train_config(p).env for p in policies} if mjcf is None else {}
+    envs = {p: policy_env_config(p) for p in policies} if mjcf is None else {}
     if mjcf is not None:
         cfg = replace(cfg, protocols=["nominal"])
     jobs = suite_jobs(cfg)
     if mjcf is not None:
         from legged_lbc.eval.sim2sim import run_sim2sim
-
-        jobs = [j for j in jobs if j.axis in MJCF_AXES]
+    cells = [(job, p) for job in jobs for p in policies if _runs(p, job, mjcf)]
     rows = []
-    bar = tqdm(total=len(jobs) * len(policies), desc="suite", unit="eval", disable=not progress, dynamic_ncols=True)
-    for job in jobs:
-        for p in policies:
-            if mjcf is None:
-                r = evaluate_checkpoint(p, envs[p], cfg.episodes, cfg.seconds, cfg.seed, terrain=job.terrain,
-                                        command=job.command, push=job.push, nominal=PROTOCOLS[job.protocol],
-                                        adjust=job.adjust)
-            else:
-                r = run_sim2sim(p, mjcf, job.terrain, cfg.episodes, cfg.seconds, cfg.seed, job.command, push=job.push)
-            rows.append({"axis": job.axis, "value": job.value, "protocol": job.protocol, "terrain": job.terrain,
-                         "policy": p, **r.as_dict()})
-            bar.update(1)
-            bar.set_postfix(axis=job.axis, value=f"{job.value:g}")
+    bar = tqdm(total=len(cells), desc="suite", unit="eval", disable=not progress, dynamic_ncols=True)
+    for job, p in cells:
+        if mjcf is None:
+            r = evaluate_policy(p, envs[p], cfg.episodes, cfg.seconds, cfg.seed, terrain=job.terrain,
+                                command=job.command, push=job.push, nominal=PROTOCOLS[job.protocol],
+                                adjust=job.adjust, push_duration_s=job.push_duration_s)
+        else:
+            r = run_sim2sim(p, mjcf, job.terrain, cfg.episodes, cfg.seconds, cfg.seed, job.command, push=job.push,
+                            push_duration_s=job.push_duration_s)
+        rows.append({"axis": job.axis, "value": job.value, "protocol": job.protocol, "terrain": job.terrain,
+                     "policy": p, **{k: v for k, v in r.as_dict().items() if k != "model"}})
+        bar.update(1)
+        bar.set_postfix(axis=job.axis, value=str(job.value))
     bar.close()
-    report = {"suite": asdict(cfg), "policies": policies, "mjcf": mjcf, "rows": [
-        {k: v for k, v in row.items() if k != "model"} for row in rows]}
+    report = {"suite": asdict(cfg), "policies": policies, "mjcf": mjcf, "rows": rows}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(report, indent=2))
-    (out / "report.md").write_text(report_markdown(report))
     from legged_lbc.eval.suite_plots import plot_report
+    from legged_lbc.eval.suite_report import report_markdown
 
+    (out / "report.md").write_text(report_markdown(report))
     plot_report(report, out)
     return report
-
-
-AXIS_METRIC = {"speed": ("mean_lin_vel_error", "lin vel error [m/s]"), "push": ("survival", "survival rate")}
-"""What each axis reports; the others (terrain types, friction, payload, noise) report the success rate."""
-
-
-def metric(row: dict, axis: str) -> float:
-    key = AXIS_METRIC.get(axis, ("success_rate", ""))[0]
-    return 1.0 - row["fall_rate"] if key == "survival" else row[key]
-
-
-def report_markdown(report: dict) -> str:
-    """One table per axis: rows the axis values, columns policy × protocol."""
-    from legged_lbc.eval.suite_plots import AXIS_LABEL
-
-    policies, rows = report["policies"], report["rows"]
-    protocols = report["suite"]["protocols"]
-    names = policy_labels(policies)
-    text = [f"# Evaluation suite\n\n{report['suite']['episodes']} episodes × {report['suite']['seconds']:g} s, "
-            f"seed {report['suite']['seed']}; policies: {', '.join(f'`{p}`' for p in policies)}.\n"]
-    for axis in dict.fromkeys(r["axis"] for r in rows):
-        label = AXIS_METRIC.get(axis, ("success_rate", "success rate"))[1] or "success rate"
-        text.append(f"\n## {axis}: {label} vs {AXIS_LABEL.get(axis, axis)}\n")
-        cols = [(p, n, pr) for p, n in zip(policies, names) for pr in protocols]
-        text.append("| value | " + " | ".join(f"{n} ({pr})" for _, n, pr in cols) + " |")
-        text.append("|---|" + "---|" * len(cols))
-        values = list(dict.fromkeys(r["value"] for r in rows if r["axis"] == axis))
-        for v in values:
-            cells = []
-            for p, _, pr in cols:
-                hit = [r for r in rows if r["axis"] == axis and r["value"] == v and r["policy"] == p
-                       and r["protocol"] == pr]
-                cells.append(f"{metric(hit[0], axis):.3f}" if hit else "")
-            text.append(f"| {v:g} | " + " | ".join(cells) + " |")
-    return "\n".join(text) + "\n"

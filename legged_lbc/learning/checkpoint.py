@@ -73,10 +73,21 @@ class Checkpoint:
         path = Path(path)
         if not path.is_file():
             raise CheckpointError(f"checkpoint '{path}' does not exist")
+        if path.suffix == ".onnx":
+            raise CheckpointError(f"'{path}' is an exported ONNX policy, not a checkpoint: this needs the .pt it was "
+                                  f"exported from (evaluate.py, play.py and the suite run .onnx files themselves)")
+        with path.open("rb") as f:
+            head = f.read(4)
+        if head[:2] != b"PK" and head[:1] != b"\x80":
+            raise CheckpointError(f"'{path}' is not a PyTorch checkpoint (a zip archive); legged_lbc reads the .pt "
+                                  f"files its training scripts write")
         try:
             data = torch.load(path, map_location="cpu", weights_only=True)
-        except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as exc:
-            raise CheckpointError(f"checkpoint '{path}' is truncated or corrupt ({type(exc).__name__}: {exc}); "
+        except pickle.UnpicklingError as exc:
+            raise CheckpointError(f"'{path}' holds Python objects beyond tensors and plain data, which legged_lbc "
+                                  f"never unpickles; it is not a checkpoint of ours") from exc
+        except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError) as exc:
+            raise CheckpointError(f"checkpoint '{path}' is truncated or corrupt ({type(exc).__name__}); "
                                   f"use an earlier checkpoint of the run") from exc
         if not isinstance(data, dict) or not any(k in data for k in WEIGHTS_KEY.values()):
             raise CheckpointError(f"checkpoint '{path}' is not a legged_lbc policy checkpoint (expected a dict "

@@ -90,6 +90,10 @@ class BatchedSim:
         replay); with a callback, ctrl holds what it applied and userdata is zero, so a replay is bare physics."""
         self.record_s = 0.0
         """Seconds spent copying into `record` (the benchmark subtracts it: training never records)."""
+        self.keep_substeps = False
+        """If True, `substep_states` holds every physics step's state (N, substeps, nstate) of the last step call
+        (observation delay reads it)."""
+        self.substep_states: np.ndarray | None = None
         self._control: dict[int, np.ndarray] = {}
         self._out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._servo_scale = np.ones((num_envs, model.nu))
@@ -142,27 +146,44 @@ class BatchedSim:
         if self.callback is not None:
             raise RuntimeError("BatchedSim.step: a physics-step callback is set; use step_native")
         control = self._buffers(1)[0]
+        kept = [] if self.keep_substeps else None
         for _ in range(substeps):
             self.ctrl[:] = torque_fn(self.qpos, self.qvel)
             control[:, 0, :self.model.nu] = self.ctrl
-            self._rollout_steps(control, 1)
+            states = self._rollout_steps(control, 1)
+            if kept is not None:
+                kept.append(states[:, 0].copy())
+        if kept is not None:
+            self.substep_states = np.stack(kept, axis=1)
         self.actuator_force[:] = np.where(self._ctrl_limited, np.clip(self.ctrl, self._ctrl_lo, self._ctrl_hi), self.ctrl)
         self._check_divergence(substeps)
 
     def step_native(self, ctrl: np.ndarray, substeps: int) -> None:
-        """Advance all envs by `substeps` physics steps with a fixed `ctrl` (N, nu), for actuators that MuJoCo
-        evaluates itself every physics step (position servos, a `StepCallback`); `actuator_force` holds the
-        applied forces."""
-        self.ctrl[:] = ctrl
+        """Advance all envs by `substeps` physics steps with a fixed `ctrl` (N, nu), or one per physics step
+        (N, substeps, nu), for actuators that MuJoCo evaluates itself every physics step (position servos, a
+        `StepCallback`); `actuator_force` holds the applied forces."""
         control = self._buffers(substeps)[0]
-        control[:, :, :self.model.nu] = self.ctrl[:, None]
+        if ctrl.ndim == 3:
+            self.ctrl[:] = ctrl[:, -1]
+            control[:, :, :self.model.nu] = ctrl
+        else:
+            self.ctrl[:] = ctrl
+            control[:, :, :self.model.nu] = self.ctrl[:, None]
         last_start = self.state.copy() if substeps == 1 else None
         states = self._rollout_steps(control, substeps)
+        if self.keep_substeps:
+            self.substep_states = states
         if self.callback is not None:
             self.actuator_force[:] = self.callback.applied(substeps)[:, -1]
         else:
             self.actuator_force[:] = self._servo_force(last_start if last_start is not None else states[:, -2])
         self._check_divergence(substeps)
+
+    def substep_qpos_qvel(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, substeps, nq) and (N, substeps, nv) of every physics step of the last step call (`keep_substeps`)."""
+        if self.substep_states is None:
+            raise RuntimeError("BatchedSim.substep_qpos_qvel needs keep_substeps = True before stepping")
+        return self.substep_states[:, :, self._qpos_cols], self.substep_states[:, :, self._qvel_cols]
 
     def set_callback(self, callback: StepCallback | None) -> None:
         """Route every env's physics steps in `step_native` to `callback` (None: plain actuators)."""

@@ -41,22 +41,26 @@ class RobotState:
     shank_contact: np.ndarray   # (N, 4) bool
     base_contact: np.ndarray    # (N,) bool
 
-    @classmethod
-    def from_sim(cls, sim: BatchedSim, robot: Robot) -> "RobotState":
-        qpos, qvel, sens = sim.qpos, sim.qvel, sim.sensordata
+    @staticmethod
+    def proprioception(qpos: np.ndarray, qvel: np.ndarray, robot: Robot) -> dict[str, np.ndarray]:
+        """The fields a robot measures itself (orientation, base velocities, joints) from (N, nq) / (N, nv) rows."""
         quat = qpos[:, 3:7]
         quat = quat / np.sqrt((quat * quat).sum(axis=1, keepdims=True)).clip(1e-9)
         rot = quat_to_matrix(quat)
         lin_vel_w = qvel[:, :3].copy()
+        return {"base_quat": quat, "base_rot": rot, "lin_vel_w": lin_vel_w, "lin_vel_b": rotate_inverse(rot, lin_vel_w),
+                "ang_vel_b": qvel[:, 3:6].copy(), "gravity_b": -rot[:, 2, :],    # Rᵀ (0, 0, -1)
+                "q": qpos[:, robot.qpos_idx], "qd": qvel[:, robot.qvel_idx]}
+
+    @classmethod
+    def from_sim(cls, sim: BatchedSim, robot: Robot) -> "RobotState":
+        qpos, qvel, sens = sim.qpos, sim.qvel, sim.sensordata
         n = qpos.shape[0]
         fa = robot.foot_force_adr
         force = -sens[:, fa[:, None] + np.arange(1, 4)]  # sensor reports the force the foot exerts
         adr = robot.body_contact_adr
         return cls(
-            base_pos=qpos[:, :3].copy(), base_quat=quat, base_rot=rot,
-            lin_vel_w=lin_vel_w, lin_vel_b=rotate_inverse(rot, lin_vel_w), ang_vel_b=qvel[:, 3:6].copy(),
-            gravity_b=-rot[:, 2, :],    # Rᵀ (0, 0, -1)
-            q=qpos[:, robot.qpos_idx], qd=qvel[:, robot.qvel_idx],
+            base_pos=qpos[:, :3].copy(), **cls.proprioception(qpos, qvel, robot),
             torque=sim.actuator_force[:, robot.ctrl_idx].copy(),
             foot_force_w=force, foot_contact=sens[:, fa] > 0,
             thigh_contact=_per_leg(sens[:, adr["thigh"]], adr["thigh_leg"]) if adr["thigh"].size else np.zeros((n, 4), bool),
