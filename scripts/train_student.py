@@ -11,14 +11,15 @@ Examples:
   python scripts/train_student.py --config configs/student_rough.yaml --algo bc max_iterations=500
   python scripts/train_student.py --config configs/student_rough.yaml model.history=0      # TCN-1
   python scripts/train_student.py --resume runs/student_rough_20261217-070000
+  torchrun --standalone --nproc-per-node 2 scripts/train_student.py --config configs/student_rough.yaml env.num_envs=128
 TensorBoard: tensorboard --logdir runs (Loss/action, Loss/latent, Loss/rollout_action_error, /curriculum/...).
-Ctrl-C or SIGTERM saves a checkpoint first; --resume continues from the run's last checkpoint.
+Ctrl-C or SIGTERM saves a checkpoint first; --resume continues from the run's last checkpoint. Under torchrun
+env.num_envs is per process and a stop is agreed by all ranks before rank 0 saves (README "Distributed training").
 """
 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from dataclasses import asdict
@@ -28,7 +29,9 @@ import yaml
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError, load_config
+from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import CheckpointError
+from legged_lbc.learning.runners import check_resume
 from legged_lbc.learning.student_training import StudentTrainConfig, load_student_config, train_student
 
 
@@ -41,36 +44,42 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-dir", help="output folder (default: runs/<config>[_bc]_<time>)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint "
                         "(with DIR/config.yaml)")
+    distributed.add_arguments(parser)
     parser.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
     args = parser.parse_args(argv)
     overrides = list(args.overrides) + ([f"algorithm.mode={args.algo}"] if args.algo else [])
     try:
+        ctx = distributed.setup(args.threads_per_rank, args.learner)
         if args.resume:
             run_dir = Path(args.resume)
             if not (run_dir / "config.yaml").is_file():
-                parser.error(f"--resume {run_dir}: no config.yaml there (not a student run folder)")
+                raise ConfigError(f"--resume {run_dir}: no config.yaml there (not a student run folder)")
             cfg = load_config(StudentTrainConfig, run_dir / "config.yaml", overrides)
+            check_resume(run_dir, cfg.env)
         else:
             cfg = load_student_config(args.config, overrides, teacher=args.teacher)
             suffix = "_bc" if cfg.algorithm.mode == "bc" else ""
             run_dir = Path(args.run_dir or REPO_ROOT / "runs" /
                            f"{Path(args.config).stem}{suffix}_{time.strftime('%Y%m%d-%H%M%S')}")
-            run_dir.mkdir(parents=True, exist_ok=True)
-            (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+        run_dir = distributed.shared_run_dir(run_dir)
     except (ConfigError, CheckpointError) as exc:
-        parser.error(str(exc))
-    print(f"run dir: {run_dir}")
+        distributed.fail(parser, str(exc))
+    if ctx.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if not args.resume:
+            (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+        print(f"run dir: {run_dir}" + (f" ({ctx.world_size} processes, {ctx.backend})" if ctx.enabled else ""))
 
-    def stop(signum, frame):  # SIGTERM ends the run like Ctrl-C: checkpoint, then exit
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, stop)
+    distributed.STOP.install(ctx, None if args.time_limit_min is None else 60.0 * args.time_limit_min)
     try:
         train_student(cfg, run_dir, resume=bool(args.resume))
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt:   # rank 0 reports the interruption (torchrun's exit code); the other ranks ended cleanly
+        return 130 if ctx.is_main else 0
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        distributed.close()
     return 0
 
 

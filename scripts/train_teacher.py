@@ -5,20 +5,28 @@ Examples:
   python scripts/train_teacher.py --config configs/teacher_flat.yaml
   python scripts/train_teacher.py --config configs/teacher_flat.yaml env.num_envs=128 max_iterations=50
   python scripts/train_teacher.py --resume runs/teacher_flat_20261212-101500
+  torchrun --standalone --nproc-per-node 2 scripts/train_teacher.py --config configs/teacher_flat.yaml env.num_envs=128
 TensorBoard: tensorboard --logdir runs
 Ctrl-C or SIGTERM (e.g. `kill PID` of a nohup run) stops after saving a checkpoint and the curriculum plots.
+Under torchrun env.num_envs is per process (the total is the world size times it); a stop on any rank is
+agreed by all at the end of the iteration, then rank 0 saves (README "Distributed training").
 """
 
 from __future__ import annotations
 
-import argparse
-import signal
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
+import argparse
+import yaml
+
 from legged_lbc import REPO_ROOT
-from legged_lbc.config import load_config
+from legged_lbc.config import ConfigError, load_config
+from legged_lbc.learning import distributed
+from legged_lbc.learning.checkpoint import CheckpointError
+from legged_lbc.learning.runners import check_resume
 from legged_lbc.learning.training import TrainConfig, train
 
 
@@ -31,32 +39,42 @@ def main(argv: list[str] | None = None) -> int:
                         "(uses DIR/config.yaml unless --config is given explicitly)")
     parser.add_argument("--init-from", metavar="CKPT", help="start from this checkpoint's weights (fine-tuning: "
                         "fresh optimizer and iteration count)")
+    distributed.add_arguments(parser)
     parser.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
     args = parser.parse_args(argv)
 
-    if args.resume:
-        run_dir = Path(args.resume)
-        saved = run_dir / "config.yaml"
-        config_path = saved if saved.is_file() and "--config" not in (argv or sys.argv) else args.config
-    else:
-        config_path = args.config
-        run_dir = Path(args.run_dir or REPO_ROOT / "runs" / f"{Path(args.config).stem}_{time.strftime('%Y%m%d-%H%M%S')}")
-    cfg = load_config(TrainConfig, config_path, args.overrides)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if not args.resume:
-        import yaml
-        from dataclasses import asdict
+    try:
+        ctx = distributed.setup(args.threads_per_rank, args.learner)
+        if args.resume:
+            run_dir = Path(args.resume)
+            saved = run_dir / "config.yaml"
+            config_path = saved if saved.is_file() and "--config" not in (argv or sys.argv) else args.config
+        else:
+            config_path = args.config
+            run_dir = Path(args.run_dir or REPO_ROOT / "runs" /
+                           f"{Path(args.config).stem}_{time.strftime('%Y%m%d-%H%M%S')}")
+        cfg = load_config(TrainConfig, config_path, args.overrides)
+        if args.resume:
+            check_resume(run_dir, cfg.env)
+        run_dir = distributed.shared_run_dir(run_dir)
+    except (ConfigError, CheckpointError) as exc:
+        distributed.fail(parser, str(exc))
+    if ctx.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if not args.resume:
+            (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+        print(f"run dir: {run_dir}" + (f" ({ctx.world_size} processes, {ctx.backend})" if ctx.enabled else ""))
 
-        (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
-    print(f"run dir: {run_dir}")
-
-    def stop(signum, frame):  # SIGTERM ends the run like Ctrl-C: checkpoint + plots, then exit
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, stop)
+    distributed.STOP.install(ctx, None if args.time_limit_min is None else 60.0 * args.time_limit_min)
     try:
         train(cfg, run_dir, resume=bool(args.resume), init_from=args.init_from)
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt:   # rank 0 reports the interruption (torchrun's exit code); the other ranks ended cleanly
+        return 130 if ctx.is_main else 0
+    except (ConfigError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        distributed.close()
     return 0
 
 

@@ -6,7 +6,10 @@ extending rsl_rl's `Distillation`:
   which decays linearly to 0 over `beta_decay_iterations` (β = 0: pure DAgger, rsl_rl's behaviour);
   `bc`: the teacher acts (behaviour cloning on the teacher's own states), same loss, samples and updates;
 - the update runs the student's history encoder once over [the window before the rollout + the rollout] of
-  each env (`StudentModel.act_sequence`), so every sample gets its full window and gradients reach all of it.
+  each env (`StudentModel.act_sequence`), so every sample gets its full window and gradients reach all of it;
+- under torchrun the gradients of every minibatch are averaged over the ranks (rsl_rl's bucketed all-reduce,
+  `reduce_parameters`) before clipping, as rsl_rl's own update does; an update that replaces this one must
+  do the same, or the ranks' students drift apart (tests/test_distributed.py checks they stay bitwise equal).
 """
 
 from __future__ import annotations
@@ -86,7 +89,7 @@ class StudentDistillation(Distillation):
         n, t = frames.shape[:2]
         h = student.history
         seq = torch.cat([self.context[:, :-1], frames], dim=1)       # the window before step 0, then the rollout
-        starts = torch.zeros(n, h + t, dtype=torch.bool)
+        starts = torch.zeros(n, h + t, dtype=torch.bool, device=frames.device)
         starts[:, h + 1:] = st.dones[:-1, :, 0].transpose(0, 1).to(torch.bool)   # after a done, a new episode
         target_a = st.privileged_actions.transpose(0, 1)            # (N, T, A)
         with torch.no_grad():
@@ -101,14 +104,20 @@ class StudentDistillation(Distillation):
                 loss = self.action_loss_weight * action_loss + self.latent_loss_weight * latent_loss
                 self.optimizer.zero_grad()
                 loss.backward()
+                if self.is_multi_gpu:
+                    self.reduce_parameters()
                 if self.max_grad_norm:
                     nn.utils.clip_grad_norm_(student.parameters(), self.max_grad_norm)
                 self.optimizer.step()
                 sums["action"] += action_loss.item()
                 sums["latent"] += latent_loss.item()
                 count += 1
-        losses = {k: v / count for k, v in sums.items()}
-        losses["rollout_action_error"] = float(self._rollout_err) / max(self._rollout_count, 1)
+        logged = torch.tensor([sums["action"] / count, sums["latent"] / count,
+                               float(self._rollout_err) / max(self._rollout_count, 1)], device=self.device)
+        if self.is_multi_gpu:   # the logged losses are the means over all ranks
+            torch.distributed.all_reduce(logged)
+            logged /= self.gpu_world_size
+        losses = {"action": float(logged[0]), "latent": float(logged[1]), "rollout_action_error": float(logged[2])}
         losses["beta"] = self.beta
         self._rollout_err, self._rollout_count = torch.zeros(()), 0
         st.clear()

@@ -1,5 +1,6 @@
 """What the teacher's and the student's runners share: a progress-bar logger over rsl_rl's, the update on all
-cores, seeding, and the training loop with resume, atomic checkpoints and a save on Ctrl-C."""
+of a rank's cores, seeding, rsl_rl's multi-process set-up on CPU or GPU (`learning/distributed.py`), and the
+training loop with resume, atomic checkpoints and a save on Ctrl-C / SIGTERM / time limit (rank 0 saves)."""
 
 from __future__ import annotations
 
@@ -16,9 +17,9 @@ from tqdm import tqdm
 
 from dataclasses import asdict
 
+from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import (Checkpoint, CheckpointError, latest_checkpoint, make_infos,
                                            remove_partial_writes, save_checkpoint)
-from legged_lbc.sim.batched import default_num_threads
 
 
 def seed_everything(seed: int) -> None:
@@ -32,10 +33,12 @@ class ProgressLogger(Logger):
 
     def __init__(self, *args, total: int, on_iteration: Callable[[int, dict], None] | None,
                  postfix: Callable[[dict], dict] | None = None, **kwargs) -> None:
-        """`on_iteration(iteration, stats)` is called after each iteration's logging; `postfix(stats)` picks
-        the bar's fields (default: steps/s, reward, fall rate, velocity error)."""
+        """`on_iteration(iteration, stats)` is called after each iteration's logging (on every rank);
+        `postfix(stats)` picks the bar's fields (default: steps/s, reward, fall rate, velocity error). Under
+        torchrun only rank 0 writes TensorBoard and shows the bar; steps/s count the envs of all ranks."""
         super().__init__(*args, **kwargs)
-        self.bar = tqdm(total=total, desc="train", unit="it", dynamic_ncols=True)
+        self.bar = tqdm(total=total, desc="train", unit="it", dynamic_ncols=True, disable=self.disable_logs)
+        self.timer: distributed.CollectiveTimer | None = None
         self.on_iteration = on_iteration
         self.postfix = postfix or (lambda s: {
             "sps": f"{s['steps_per_s']:.0f}", "rew": f"{s['mean_reward']:.2f}",
@@ -51,10 +54,11 @@ class ProgressLogger(Logger):
                 extras.setdefault(k, []).append(float(v))
         with contextlib.redirect_stdout(io.StringIO()):
             super().log(it, start_it, total_it, collect_time, learn_time, **kwargs)
-        steps = self.cfg["num_steps_per_env"] * self.num_envs
+        steps = self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
         self.last = {"iteration": it, "steps_per_s": steps / (collect_time + learn_time),
                      "losses": dict(kwargs.get("loss_dict", {})),
                      "env_steps_per_s": steps / collect_time, "collect_s": collect_time, "learn_s": learn_time,
+                     "allreduce_s": self.timer.take() if self.timer is not None else 0.0,
                      "mean_reward": float(np.mean(self.rewbuffer)) if self.rewbuffer else float("nan"),
                      **{k: float(np.mean(v)) for k, v in extras.items()}}
         self.bar.n = it + 1
@@ -67,23 +71,31 @@ class ProgressLogger(Logger):
 def attach_progress_logger(runner, env, cfg_dict: dict, total: int,
                            on_iteration: Callable[[int, dict], None] | None,
                            postfix: Callable[[dict], dict] | None = None) -> None:
-    """Replace an rsl_rl runner's logger with a `ProgressLogger`; each iteration also lets the env's terrain
-    curriculum update when due."""
+    """Replace an rsl_rl runner's logger with a `ProgressLogger`. Each iteration also lets the env's terrain
+    curriculum update when due (one curriculum for all ranks), then checks for an agreed stop
+    (`distributed.STOP`; raises `distributed.TrainingStopped`)."""
+    ctx = distributed.context()
 
     def per_iteration(it: int, stats: dict) -> None:
-        env.end_iteration(it)
+        distributed.end_iteration(env, it, ctx)
         if on_iteration is not None:
             on_iteration(it, stats)
+        stop = distributed.STOP.agreed(ctx)
+        if stop is not None:
+            raise stop
 
     runner.logger = ProgressLogger(log_dir=runner.logger.log_dir, cfg=runner.cfg, env_cfg=cfg_dict,
-                                   num_envs=env.num_envs, is_distributed=False, gpu_world_size=1, gpu_global_rank=0,
-                                   device="cpu", total=total, on_iteration=per_iteration, postfix=postfix)
+                                   num_envs=env.num_envs, is_distributed=runner.is_distributed,
+                                   gpu_world_size=runner.gpu_world_size, gpu_global_rank=runner.gpu_global_rank,
+                                   device=runner.device, total=total, on_iteration=per_iteration, postfix=postfix)
+    if runner.is_distributed:
+        runner.logger.timer = distributed.CollectiveTimer(runner.alg)
 
 
 def update_on_all_cores(alg) -> None:
     """The env keeps torch on one thread while it steps (its physics threads need the cores); the algorithm's
-    update, which runs while the physics is idle, gets all of them."""
-    update, cores = alg.update, default_num_threads()
+    update, which runs while the physics is idle, gets all of the rank's cores (`DistContext.threads`)."""
+    update, cores = alg.update, distributed.context().threads
 
     def update_with_all_cores() -> dict:
         torch.set_num_threads(cores)
@@ -101,6 +113,16 @@ class CheckpointedRunner:
 
     MODEL_KIND: str
     train_cfg: object
+
+    def _configure_multi_gpu(self) -> None:
+        """rsl_rl's multi-process set-up on the process group of `distributed.setup`: gloo with a CPU learner,
+        NCCL with the learner on cuda:{local_rank} (rsl_rl's own refuses any device but CUDA)."""
+        ctx = distributed.context()
+        self.gpu_world_size, self.is_distributed = ctx.world_size, ctx.enabled
+        self.gpu_local_rank, self.gpu_global_rank = ctx.local_rank, ctx.rank
+        self.cfg["multi_gpu"] = ctx.multi_gpu_cfg()
+        if ctx.enabled and self.device != ctx.device:
+            raise ValueError(f"learner device '{self.device}' does not match this rank's '{ctx.device}'")
 
     def obs_dims(self) -> dict[str, int]:
         return {k: int(v.shape[-1]) for k, v in self.env.get_observations().items()}
@@ -133,29 +155,55 @@ class CheckpointedRunner:
         return ckpt.infos
 
 
+def check_resume(run_dir: Path, env_cfg) -> None:
+    """Before any env is built: the run folder has a checkpoint to resume from and its terrain curriculum fits
+    `env_cfg` (`CheckpointError` / `ConfigError` with one line otherwise)."""
+    from legged_lbc.mdp.terrain_stage import check_curriculum_state
+    from legged_lbc.terrain import load_curriculum_config
+
+    ckpt = Checkpoint.load(latest_checkpoint(run_dir))
+    if ckpt.curriculum:
+        overrides = [f"{k}={v}" for k, v in env_cfg.curriculum.items()]
+        check_curriculum_state(env_cfg.terrain, load_curriculum_config(overrides=overrides), ckpt.curriculum)
+
+
 def resume_latest(runner, run_dir: Path) -> None:
-    """Load the run's latest checkpoint (dropping the temporaries of a killed write first)."""
-    for stale in remove_partial_writes(run_dir):
-        print(f"removed {stale.name}: a checkpoint write interrupted by a kill")
-    ckpt = latest_checkpoint(run_dir)
-    runner.load(str(ckpt))
-    print(f"resumed from {ckpt} at iteration {runner.current_learning_iteration}")
+    """Load the run's latest checkpoint (dropping the temporaries of a killed write first); under torchrun
+    rank 0 picks it and every rank loads it (the run folder must be on a filesystem all nodes share)."""
+    ctx = distributed.context()
+    if ctx.is_main:
+        for stale in remove_partial_writes(run_dir):
+            print(f"removed {stale.name}: a checkpoint write interrupted by a kill")
+    ckpt = distributed.broadcast_object(str(latest_checkpoint(run_dir)) if ctx.is_main else None, ctx)
+    runner.load(ckpt)
+    if ctx.is_main:
+        print(f"resumed from {ckpt} at iteration {runner.current_learning_iteration}")
 
 
 def learn(runner, env, run_dir: Path, max_iterations: int) -> None:
-    """Run the remaining iterations; Ctrl-C (or SIGTERM turned into it) saves a checkpoint first. The env is
-    closed and the curriculum plots are written at the end."""
+    """Run the remaining iterations. Ctrl-C or SIGTERM (in a single process at once, under torchrun at the end
+    of the iteration all ranks agree on) saves a checkpoint first and raises KeyboardInterrupt; the time limit
+    saves one and returns. Only rank 0 saves. The env is closed and the curriculum plots written at the end."""
+    ctx = distributed.context()
+    main = ctx.is_main
+    distributed.broadcast_curriculum(env, runner.train_cfg.seed, ctx)
     remaining = max_iterations - runner.current_learning_iteration
     runner.logger.bar.n = runner.current_learning_iteration
     try:
         if remaining > 0:
             runner.learn(remaining)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, distributed.TrainingStopped) as exc:
         path = run_dir / f"model_{runner.current_learning_iteration}.pt"
-        runner.save(str(path))
-        print(f"\ninterrupted: saved {path}")
-        raise
+        if main:
+            runner.save(str(path))
+            reason = exc.reason if isinstance(exc, distributed.TrainingStopped) else "interrupted"
+            print(f"\n{reason}: saved {path}", flush=True)
+        if isinstance(exc, distributed.TrainingStopped):
+            distributed.barrier(ctx)   # no rank leaves before rank 0 has saved (torchrun would kill it)
+        if not isinstance(exc, distributed.TrainingStopped) or exc.interrupted:
+            raise KeyboardInterrupt from None
     finally:
         runner.logger.bar.close()
-        env.save_curriculum_plots(run_dir)   # curriculum_<type>.png (terrain curriculum only)
+        if main:
+            env.save_curriculum_plots(run_dir)   # curriculum_<type>.png (terrain curriculum only)
         env.close()

@@ -16,11 +16,12 @@ from rsl_rl.runners import DistillationRunner
 from legged_lbc.config import ConfigError, deep_merge, load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
+from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import STUDENT, TEACHER, Checkpoint, CheckpointError
 from legged_lbc.learning.distillation import MODES
 from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
                                          seed_everything, update_on_all_cores)
-from legged_lbc.learning.training import TrainConfig, rsl_rl_config
+from legged_lbc.learning.training import TrainConfig, make_rank_env, rsl_rl_config
 
 
 @dataclass
@@ -151,10 +152,10 @@ class StudentRunner(CheckpointedRunner, DistillationRunner):
     def __init__(self, env: LeggedEnv, cfg: StudentTrainConfig, log_dir: str | None,
                  on_iteration: Callable[[int, dict], None] | None = None) -> None:
         self.train_cfg = cfg
-        super().__init__(env, rsl_rl_student_config(cfg), log_dir=log_dir, device="cpu")
+        super().__init__(env, rsl_rl_student_config(cfg), log_dir=log_dir, device=distributed.context().device)
         attach_progress_logger(self, env, asdict(cfg), cfg.max_iterations, on_iteration, postfix=_postfix)
         update_on_all_cores(self.alg)
-        self.alg.history_source = lambda: torch.from_numpy(env.observation_history())
+        self.alg.history_source = lambda: torch.from_numpy(env.observation_history()).to(self.device)
 
     def checkpoint_infos(self) -> dict:
         return {"teacher": self.train_cfg.teacher}
@@ -185,13 +186,17 @@ class StudentRunner(CheckpointedRunner, DistillationRunner):
 
 
 def train_student(cfg: StudentTrainConfig, run_dir: Path, resume: bool = False,
-                  on_iteration: Callable[[int, dict], None] | None = None) -> StudentRunner:
+                  on_iteration: Callable[[int, dict], None] | None = None,
+                  runner_holder: dict | None = None) -> StudentRunner:
     """Distill `cfg.teacher` into a student in `run_dir` (checkpoints every `save_interval` iterations and on
-    Ctrl-C). A fresh run continues the teacher's terrain curriculum; `resume` continues the run's own."""
-    seed_everything(cfg.seed)
+    Ctrl-C). A fresh run continues the teacher's terrain curriculum; `resume` continues the run's own. Under
+    torchrun (`distributed.setup` first) every rank calls this with the same arguments."""
+    seed_everything(distributed.rank_seed(cfg.seed, distributed.context().rank))
     cfg.env.seed = cfg.seed
-    env = LeggedEnv(cfg.env)
+    env = make_rank_env(cfg.env, cfg.seed)
     runner = StudentRunner(env, cfg, str(run_dir), on_iteration=on_iteration)
+    if runner_holder is not None:
+        runner_holder["runner"] = runner
     if resume:
         resume_latest(runner, run_dir)
     else:

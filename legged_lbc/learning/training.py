@@ -3,19 +3,21 @@ safe loading, a progress bar and per-iteration callbacks (rsl_rl's PPO and loop 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
 from rsl_rl.modules import EmpiricalNormalization
 from rsl_rl.runners import OnPolicyRunner
 
+from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import TEACHER, Checkpoint
 from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
                                          seed_everything, update_on_all_cores)
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
+from legged_lbc.mdp.terrain_stage import global_env_offset
 
 
 @dataclass
@@ -90,8 +92,7 @@ class TeacherRunner(CheckpointedRunner, OnPolicyRunner):
     def __init__(self, env: LeggedEnv, cfg: TrainConfig, log_dir: str | None,
                  on_iteration: Callable[[int, dict], None] | None = None) -> None:
         self.train_cfg = cfg
-        super().__init__(env, rsl_rl_config(cfg), log_dir=log_dir, device="cpu")
-
+        super().__init__(env, rsl_rl_config(cfg), log_dir=log_dir, device=distributed.context().device)
         attach_progress_logger(self, env, asdict(cfg), cfg.max_iterations, on_iteration)
         update_on_all_cores(self.alg)
 
@@ -136,9 +137,18 @@ class TeacherRunner(CheckpointedRunner, OnPolicyRunner):
 
 
 def make_env(cfg: TrainConfig) -> LeggedEnv:
-    """The training environment, seeded from the train config."""
+    """The training environment, seeded from the train config; under torchrun this rank's share: its own seed
+    (`distributed.rank_seed`), terrain types by global env index, the rank's threads (unless env.num_threads is set)."""
     cfg.env.seed = cfg.seed
-    return LeggedEnv(cfg.env)
+    return make_rank_env(cfg.env, cfg.seed)
+
+
+def make_rank_env(env_cfg: EnvConfig, seed: int) -> LeggedEnv:
+    """This rank's envs of `env_cfg` (see `make_env`; in a single process the config's own env)."""
+    ctx = distributed.context()
+    rank_cfg = replace(env_cfg, seed=distributed.rank_seed(seed, ctx.rank), num_threads=env_cfg.num_threads or ctx.threads)
+    with global_env_offset(ctx.rank * env_cfg.num_envs):
+        return LeggedEnv(rank_cfg)
 
 
 def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
@@ -146,8 +156,9 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
           runner_holder: dict | None = None, init_from: str | Path | None = None) -> TeacherRunner:
     """Train a teacher into `run_dir` (checkpoints every `save_interval` iterations, and on Ctrl-C; with a
     terrain curriculum also `curriculum_<type>.png`, the particle history per type).
-    `runner_holder["runner"]` is set to the runner before training starts (for callbacks)."""
-    seed_everything(cfg.seed)
+    `runner_holder["runner"]` is set to the runner before training starts (for callbacks). Under torchrun
+    (`distributed.setup` first) every rank calls this with the same arguments."""
+    seed_everything(distributed.rank_seed(cfg.seed, distributed.context().rank))
     env = make_env(cfg)
     runner = TeacherRunner(env, cfg, str(run_dir), on_iteration=on_iteration)
     if runner_holder is not None:
@@ -156,10 +167,11 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         resume_latest(runner, run_dir)
     elif init_from is not None:  # fine-tune: weights only, fresh optimizer and iteration count
         runner.load(str(init_from), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False})
-        runner.adapt_normalizers(cfg.num_steps_per_env * env.num_envs)
+        runner.adapt_normalizers(cfg.num_steps_per_env * env.num_envs * distributed.context().world_size)
         runner.continue_learning_rate(str(init_from))
         kept = runner.continue_curriculum(str(init_from))
-        print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g}; "
-              f"{'its' if kept else 'a fresh'} terrain curriculum)")
+        if distributed.context().is_main:
+            print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g}; "
+                  f"{'its' if kept else 'a fresh'} terrain curriculum)")
     learn(runner, env, run_dir, cfg.max_iterations)
     return runner

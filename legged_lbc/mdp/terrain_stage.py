@@ -13,9 +13,10 @@ the envs of a type (half the stairs episodes up, half down). `flat` is a plane i
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import mujoco
 import numpy as np
@@ -28,6 +29,19 @@ from legged_lbc.terrain.queries import FlatTerrain, HeightfieldTerrain
 from legged_lbc.sim.robot import Robot, SimConfig, build_spec, load_robot, load_robot_config
 
 ALIASES = {"rough": "curriculum:hills,steps,stairs"}
+
+_ENV_OFFSET = [0]
+
+
+@contextmanager
+def global_env_offset(offset: int) -> Iterator[None]:
+    """Envs built inside get terrain types by their global index `offset + i` (a rank's envs in data-parallel
+    training, `learning/distributed.py`): K ranks of N envs assign types as one process with K × N envs."""
+    previous, _ENV_OFFSET[0] = _ENV_OFFSET[0], int(offset)
+    try:
+        yield
+    finally:
+        _ENV_OFFSET[0] = previous
 DIRECTIONAL_TYPES = ("stairs",)
 """Types whose features run along the tile's forward direction: the robot spawns facing it and its
 commands walk forward (vx >= 0, no turning)."""
@@ -132,8 +146,9 @@ class TerrainStage:
         self.n, self.rng, self.edge_margin, self.evaluation = num_envs, rng, edge_margin, evaluation
         self.nominal_friction = nominal_friction
         k = len(self.specs)
-        self.type_of_env = np.arange(num_envs) % k
-        self.rank_in_type = np.arange(num_envs) // k
+        global_index = _ENV_OFFSET[0] + np.arange(num_envs)   # see global_env_offset
+        self.type_of_env = global_index % k
+        self.rank_in_type = global_index // k
         self.names = filter_names(self.specs)
         self.filters = ([ParticleFilterCurriculum(s, curriculum_cfg, np.random.default_rng(rng.integers(2**63)))
                          for s in self.specs] if self.use_curriculum else [])
@@ -339,3 +354,20 @@ def make_terrain_stage(text: str, num_envs: int, rng: np.random.Generator, curri
     if text.strip() == "flat":
         return FlatStage(num_envs)
     return TerrainStage(text, num_envs, rng, curriculum_cfg, edge_margin, evaluation, policy_dt, nominal_friction)
+
+
+def check_curriculum_state(text: str, curriculum_cfg: CurriculumConfig, state: dict[str, Any]) -> None:
+    """Raise a one-line ConfigError if a checkpoint's curriculum `state` does not fit envs with terrain `text`
+    (other types, other free parameters or another particle count); checked before any env is built."""
+    specs, use = ([], False) if text.strip() == "flat" else parse_terrain(text)
+    names = filter_names(specs) if use else []
+    if set(state) != set(names):
+        raise ConfigError(f"the checkpoint's curriculum has terrain types {sorted(state)}, this config's env "
+                          f"{sorted(names)}; resume with the terrain setting the run was started with")
+    for name, spec in zip(names, specs):
+        saved = state[name]
+        f = ParticleFilterCurriculum(spec, curriculum_cfg, np.random.default_rng(0))
+        if not f.fits(saved) or len(saved.get("particles", [])) != curriculum_cfg.n_particle:
+            raise ConfigError(f"the checkpoint's curriculum filter '{name}' has parameters {saved.get('params')} and "
+                              f"{len(saved.get('particles', []))} particles, this config's {f.names} and "
+                              f"{curriculum_cfg.n_particle}; resume with the curriculum settings the run was started with")

@@ -112,6 +112,17 @@ class ParticleFilterCurriculum:
             return
         self._window[tuple(int(i) for i in particles[slot])].append(float(traversability))
 
+    def take_window(self) -> dict[tuple[int, ...], list[float]]:
+        """Hand over the trajectories recorded since the last call (a rank's share, merged on rank 0 by
+        `add_window`; learning/distributed.py)."""
+        window, self._window = dict(self._window), collections.defaultdict(list)
+        return window
+
+    def add_window(self, window: dict[tuple[int, ...], list[float]]) -> None:
+        """Add trajectories recorded elsewhere (another rank's `take_window`)."""
+        for point, values in window.items():
+            self._window[tuple(int(i) for i in point)].extend(float(v) for v in values)
+
     # -- trainer side -----------------------------------------------------------------------------------
     def _weights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per particle: share of its trajectories with Tr in the band, trajectory count, mean Tr (nan: none)."""
@@ -254,8 +265,9 @@ class ParticleFilterCurriculum:
             return list(params) == self.names
         return np.asarray(state["particles"]).reshape(self.cfg.n_particle, -1).shape[1] == len(self.names)
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore `state_dict()` output (e.g. on resume); the current window of measurements restarts."""
+    def load_state_dict(self, state: dict[str, Any], keep_rng: bool = False) -> None:
+        """Restore `state_dict()` output (e.g. on resume); the current window of measurements restarts.
+        `keep_rng`: keep this filter's own random stream (another rank taking over rank 0's filter)."""
         if not self.fits(state):
             raise ValueError(f"curriculum state for '{self.spec}' has parameters {state.get('params')}, this filter "
                              f"{self.names}")
@@ -272,7 +284,8 @@ class ParticleFilterCurriculum:
         self.history = [{"iteration": int(h["iteration"]), "values": np.asarray(h["values"], dtype=np.float64),
                          "weights": np.asarray(h["weights"], dtype=np.float64),
                          "counts": np.asarray(h["counts"], dtype=np.int64)} for h in state["history"]]
-        self.rng.bit_generator.state = state["rng"]
+        if not keep_rng:
+            self.rng.bit_generator.state = state["rng"]
         self._window = collections.defaultdict(list)
         self._assigned = np.zeros(self.cfg.n_particle, dtype=np.int64)
 
