@@ -32,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(REPO_ROOT / "runs/demo/student_demo.mp4"), help="output .mp4")
     parser.add_argument("--seconds", type=float, default=6.0, help="seconds per clip")
     parser.add_argument("--fps", type=float, default=25.0, help="video frame rate")
+    parser.add_argument("--width", type=int, default=640, help="frame width [pixels]")
+    parser.add_argument("--height", type=int, default=480, help="frame height [pixels]")
     args = parser.parse_args(argv)
     if not Path(args.policy).is_file():
         parser.error(f"policy '{args.policy}' does not exist")
@@ -46,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
         for name, terrain in CLIPS:
             clip = Path(tmp) / f"{name}.mp4"
             code = play.main(["--policy", args.policy, "--terrain", terrain, "--seconds", str(args.seconds),
-                              "--fps", str(args.fps), "--video", str(clip)])
+                              "--fps", str(args.fps), "--width", str(args.width), "--height", str(args.height),
+                              "--video", str(clip)])
             if code:
                 return code
             clips.append(clip)
