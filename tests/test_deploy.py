@@ -116,8 +116,8 @@ def test_shipped_teacher_onnx_equals_pytorch_with_its_encoder(teacher):
 
 
 def test_shipped_onnx_is_the_shipped_teacher():
-    assert SHIPPED_ONNX.is_file(), ("export/anymal_c/teacher_rough.onnx (tracked) is missing: git checkout -- "
-                                    "export/anymal_c/teacher_rough.onnx")
+    shown = SHIPPED_ONNX.relative_to(REPO_ROOT)
+    assert SHIPPED_ONNX.is_file(), f"{shown} (tracked) is missing: git checkout -- {shown}"
     meta = _metadata(SHIPPED_ONNX)
     assert meta["checkpoint_sha256"] == sha256_file(TEACHER), "re-export: scripts/export_onnx.py --policy " \
         "export/anymal_c/teacher_rough.pt --out export/anymal_c/teacher_rough.onnx"

@@ -35,6 +35,16 @@ def run_script(name: str, *args: str, timeout: float = 300, expect: int = 0) -> 
     return out
 
 
+def script_main(name: str):
+    """scripts/<name>.py's `main`, imported in this process."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"script_{name}", REPO_ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
 def json_objects(text: str) -> list:
     """Every top-level JSON object printed in `text` (scripts print indented JSON among other lines)."""
     decoder, out, i = json.JSONDecoder(), [], 0
@@ -56,7 +66,7 @@ def test_scripts_answer_help(name):
 
 
 # ---------------------------------------------------------------------------------------------- covariate shift
-def test_covariate_shift_writes_each_students_errors_on_both_drivers(tmp_path):
+def test_covariate_shift_writes_each_students_errors_on_both_drivers(tmp_path, capsys):
     """Two students on flat, 4 episodes × 2 s: one row per student, the action MSE with the student driving and with
     the teacher driving (a distilled student is close to the teacher on the teacher's states: measured 0.007-0.011),
     the printed table the JSON's numbers; a teacher given as --student is refused."""
@@ -77,8 +87,9 @@ def test_covariate_shift_writes_each_students_errors_on_both_drivers(tmp_path):
         assert cells[0] == Path(row["student"]).name
         assert cells[2:] == [f"{own['action_mse']:.4f}", f"{teacher['action_mse']:.4f}",
                              f"{own['action_mse'] / teacher['action_mse']:.2f}"]
-    bad = run_script("covariate_shift", "--student", str(TEACHER), "--episodes", "1", "--seconds", "0.1", expect=2)
-    assert "holds a 'teacher' model, expected a 'student' model" in bad.stderr
+    with pytest.raises(SystemExit) as exc:      # in-process: the refusal comes before any rollout
+        script_main("covariate_shift")(["--student", str(TEACHER), "--episodes", "1", "--seconds", "0.1"])
+    assert exc.value.code == 2 and "holds a 'teacher' model, expected a 'student' model" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------------------------- demo
