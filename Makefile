@@ -17,12 +17,14 @@ test: $(STAMP)
 	MUJOCO_GL=egl $(PY) -m pytest -q tests
 
 # The whole pipeline (flat teacher → rough teacher → student → ONNX → report → video) into one run folder;
-# PRESET=quick runs it at toy scale, FROM=rough_teacher starts from the shipped teacher (see scripts/pipeline.py).
+# PRESET=quick runs it at toy scale, FROM=rough_teacher starts from the shipped teacher (see scripts/pipeline.py);
+# NPROC=K runs the training stages as K data-parallel torchrun processes (env.num_envs per process).
 PRESET ?= default
 FROM ?=
+NPROC ?= 1
 RUN ?= runs/pipeline_$(PRESET)$(if $(FROM),_from_$(FROM))
 train: $(STAMP)
-	$(PY) scripts/pipeline.py --run-dir $(RUN) --preset $(PRESET) $(if $(FROM),--from $(FROM))
+	$(PY) scripts/pipeline.py --run-dir $(RUN) --preset $(PRESET) $(if $(FROM),--from $(FROM)) --nproc $(NPROC)
 
 # The shipped student's ONNX export, through the deploy runner, on stairs and hills: runs/demo/student_demo.mp4
 demo: $(STAMP)

@@ -1,7 +1,7 @@
 # Blind student distilled on-policy (DAgger) from the shipped rough teacher (docs/design.md §8): a causal TCN over
 # the last 2 s of proprioception (100 past policy steps at 50 Hz) and the teacher's action head. The env is the
 # teacher's training env (terrain curriculum, domain randomization, actuator net), read from the teacher
-# checkpoint; keys under `env:` here override it.
+# checkpoint; keys under `env:` here override it. Under torchrun env.num_envs (the teacher's 256 unless set) is per process.
 #   python scripts/train_student.py --teacher export/anymal_c/teacher_rough.pt --config configs/student_rough.yaml
 teacher: export/anymal_c/teacher_rough.pt
 seed: 1

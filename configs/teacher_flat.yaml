@@ -7,7 +7,7 @@ model:
   init_std: 0.3
 env:
   robot: anymal_c
-  num_envs: 256
+  num_envs: 256             # per process: under torchrun the total is the world size x this (README "Distributed training")
   episode_length_s: 20.0
   decimation: 4
   # Ideal PD joints: this config bootstraps a gait from scratch. Through the SEA-fitted actuator net from scratch

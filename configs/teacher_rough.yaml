@@ -13,7 +13,7 @@ model:
   init_std: 0.3
 env:
   robot: anymal_c
-  num_envs: 256
+  num_envs: 256             # per process: under torchrun the total is the world size x this (README "Distributed training")
   episode_length_s: 10.0   # 20 s gave the particle filters one update per ~50 iterations (n_traj per particle)
   decimation: 4
   # Joints driven by the actuator network fitted to the SEA drive proxy (export/anymal_c/actuators/PROVENANCE.md;

@@ -68,6 +68,14 @@ def _py(script: str, *args: str) -> list[str]:
     return [sys.executable, str(REPO_ROOT / "scripts" / script), *args]
 
 
+def _train(script: str, nproc: int, *args: str) -> list[str]:
+    """A training script, under torchrun with `nproc` processes on this machine when nproc > 1."""
+    if nproc <= 1:
+        return _py(script, *args)
+    return [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(nproc),
+            str(REPO_ROOT / "scripts" / script), *args]
+
+
 def _latest(run_dir: Path) -> Path | None:
     from legged_lbc.learning.checkpoint import CheckpointError, latest_checkpoint
 
@@ -77,21 +85,22 @@ def _latest(run_dir: Path) -> Path | None:
         return None
 
 
-def stage_command(stage: str, run: Path, preset: Preset) -> list[str]:
-    """The command that (re)runs `stage` in `run`; training stages resume where their folder has checkpoints."""
+def stage_command(stage: str, run: Path, preset: Preset, nproc: int = 1) -> list[str]:
+    """The command that (re)runs `stage` in `run`; training stages resume where their folder has checkpoints
+    and run as `nproc` data-parallel processes (torchrun; env.num_envs per process) when nproc > 1."""
     train_dir = run / stage
     if stage in ("flat_teacher", "rough_teacher"):
         if _latest(train_dir) is not None:
-            return _py("train_teacher.py", "--resume", str(train_dir), *getattr(preset, stage))
+            return _train("train_teacher.py", nproc, "--resume", str(train_dir), *getattr(preset, stage))
         cfg = "teacher_flat.yaml" if stage == "flat_teacher" else "teacher_rough.yaml"
         init = [] if stage == "flat_teacher" else ["--init-from", str(run / "flat_teacher.pt")]
-        return _py("train_teacher.py", "--config", str(REPO_ROOT / "configs" / cfg), "--run-dir", str(train_dir),
-                   *init, *getattr(preset, stage))
+        return _train("train_teacher.py", nproc, "--config", str(REPO_ROOT / "configs" / cfg), "--run-dir",
+                      str(train_dir), *init, *getattr(preset, stage))
     if stage == "student":
         if _latest(train_dir) is not None:
-            return _py("train_student.py", "--resume", str(train_dir), *preset.student)
-        return _py("train_student.py", "--teacher", str(run / "rough_teacher.pt"), "--config",
-                   str(REPO_ROOT / "configs" / "student_rough.yaml"), "--run-dir", str(train_dir), *preset.student)
+            return _train("train_student.py", nproc, "--resume", str(train_dir), *preset.student)
+        return _train("train_student.py", nproc, "--teacher", str(run / "rough_teacher.pt"), "--config",
+                      str(REPO_ROOT / "configs" / "student_rough.yaml"), "--run-dir", str(train_dir), *preset.student)
     if stage == "onnx":
         return _py("export_onnx.py", "--policy", str(run / "student.pt"), "--out", str(run / "student.onnx"))
     if stage == "report":
@@ -115,15 +124,19 @@ def _finish_training(stage: str, run: Path) -> None:
 
 
 def run_pipeline(run: Path, preset_name: str = "default", start_from: str | None = None,
-                 stop_after: str | None = None) -> dict:
+                 stop_after: str | None = None, nproc: int = 1) -> dict:
     """Run (or continue) the pipeline in `run`; returns {stage: {"status", "seconds", "log"}} (also written to
-    `<run>/pipeline.json`)."""
+    `<run>/pipeline.json`). `nproc` > 1: the training stages as that many torchrun processes."""
     if preset_name not in PRESETS:
         raise ConfigError(f"unknown PRESET '{preset_name}'; valid: {list(PRESETS)}")
     if start_from is not None and start_from not in FROM_CHOICES:
         raise ConfigError(f"unknown FROM '{start_from}'; valid: {FROM_CHOICES} (the stages with a shipped artifact)")
     if stop_after is not None and stop_after not in STAGE_NAMES:
         raise ConfigError(f"unknown stop stage '{stop_after}'; valid: {STAGE_NAMES}")
+    from legged_lbc.sim.batched import default_num_threads
+
+    if not 1 <= nproc <= default_num_threads():
+        raise ConfigError(f"NPROC {nproc} does not fit this machine: 1 to {default_num_threads()} processes (one per core)")
     preset = PRESETS[preset_name]
     run.mkdir(parents=True, exist_ok=True)
     (run / "logs").mkdir(exist_ok=True)
@@ -140,7 +153,7 @@ def run_pipeline(run: Path, preset_name: str = "default", start_from: str | None
             print(f"[{s.name}] done: {run / s.output}", flush=True)
         else:
             log = run / "logs" / f"{s.name}.log"
-            cmd = stage_command(s.name, run, preset)
+            cmd = stage_command(s.name, run, preset, nproc)
             print(f"[{s.name}] running (log: {log})", flush=True)
             t0 = time.time()
             with log.open("a") as f:

@@ -7,6 +7,8 @@
   rollout    env steps/s of each --policy driving its own training env (the rough curriculum for the rough teacher
              and the student), policy inference included, rounds alternating between the policies;
              --train-iterations N also times N training iterations of each (PPO / distillation).
+  distributed  teacher training as 1 process x 2 threads vs 2 ranks x 1 thread (torchrun, gloo) on the same total
+             env count, alternating: env steps/s, s/iteration, gradient all-reduce and all collectives per iteration.
   inference  per-step latency of an exported ONNX policy on one thread: the network alone (onnxruntime), the
              deploy runner's whole step (observation + history + network + FTG + IK) and PyTorch's forward
              pass of the same checkpoint; median and 99th percentile.
@@ -14,6 +16,7 @@
 Examples:
   python scripts/benchmark.py sim --num-envs 256 --json bench.json
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
+  python scripts/benchmark.py distributed --num-envs 256 --iterations 8 --rounds 2 --json dist.json
   python scripts/benchmark.py inference --policy export/anymal_c/teacher_rough.onnx --json inference.json
   python scripts/benchmark.py rollout --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \
       --train-iterations 5 --json rollout.json
@@ -218,8 +221,23 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--train-iterations", type=int, default=0, metavar="N",
                    help="also time N training iterations of each (PPO for a teacher, distillation for a student)")
     r.add_argument("--json", help="also write the result here")
+    d = sub.add_parser("distributed", help="1 process x T threads vs T ranks x 1 thread (teacher training, torchrun)")
+    d.add_argument("--num-envs", type=int, default=256, help="total envs (each rank gets num-envs / threads)")
+    d.add_argument("--threads", type=int, default=2, help="T: the cores compared (default 2)")
+    d.add_argument("--iterations", type=int, default=8, help="training iterations per run (the first is not timed)")
+    d.add_argument("--rounds", type=int, default=2, help="alternating rounds of both layouts")
+    d.add_argument("--timeout", type=float, default=600, help="seconds per run before it counts as hung")
+    d.add_argument("--config", default=str(REPO_ROOT / "configs" / "teacher_flat.yaml"))
+    d.add_argument("--json", help="also write the result here")
+    d.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
     args = parser.parse_args(argv)
-    if args.cmd == "sim":
+    if args.cmd == "distributed":
+        from legged_lbc.learning.dist_benchmark import bench_distributed
+
+        if args.num_envs % args.threads:
+            parser.error(f"--num-envs {args.num_envs} is not a multiple of --threads {args.threads}")
+        out = bench_distributed(args)
+    elif args.cmd == "sim":
         out = bench_sim(args)
     elif args.cmd == "rollout":
         from legged_lbc.eval.rollout_benchmark import rollout_steps_per_s, seconds_per_iteration

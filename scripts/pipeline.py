@@ -10,6 +10,7 @@ Examples:
   python scripts/pipeline.py --run-dir runs/pipeline                    # the default configs, full scale
   python scripts/pipeline.py --run-dir runs/quick --preset quick        # toy scale: checks an install end to end
   python scripts/pipeline.py --run-dir runs/student --from rough_teacher  # only the student, from the shipped teacher
+  python scripts/pipeline.py --run-dir runs/pipeline --nproc 2          # training stages as 2 torchrun processes
 """
 
 from __future__ import annotations
@@ -29,10 +30,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--from", dest="start_from", help=f"take the shipped artifact for this stage and the ones "
                         f"before it instead of training them: {FROM_CHOICES}")
     parser.add_argument("--stop-after", help=f"stop after this stage: {STAGE_NAMES}")
+    parser.add_argument("--nproc", type=int, default=1, help="processes per training stage (torchrun, data-parallel; "
+                        "env.num_envs is per process; make train NPROC=K)")
     args = parser.parse_args(argv)
     try:
         status = run_pipeline(Path(args.run_dir), args.preset or "default", args.start_from or None,
-                              args.stop_after or None)
+                              args.stop_after or None, args.nproc)
     except ConfigError as exc:
         parser.error(str(exc))
     except RuntimeError as exc:

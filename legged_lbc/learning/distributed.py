@@ -18,13 +18,15 @@ learning rate are unchanged, the curriculum counts the episodes of all ranks.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import signal
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 import torch
@@ -32,6 +34,9 @@ import torch.distributed as dist
 
 from legged_lbc.config import ConfigError
 from legged_lbc.sim.batched import default_num_threads
+
+if TYPE_CHECKING:
+    from legged_lbc.env import LeggedEnv
 
 
 @dataclass(frozen=True)
@@ -143,6 +148,12 @@ def broadcast_object(obj: Any, ctx: DistContext | None = None) -> Any:
     return box[0]
 
 
+def quiet_unless_main(ctx: DistContext | None = None) -> contextlib.AbstractContextManager:
+    """Silence stdout on ranks other than 0 (rsl_rl prints its models while it builds them)."""
+    ctx = ctx or context()
+    return contextlib.nullcontext() if ctx.is_main else contextlib.redirect_stdout(io.StringIO())
+
+
 def barrier(ctx: DistContext | None = None) -> None:
     ctx = ctx or context()
     if ctx.enabled:
@@ -179,7 +190,7 @@ def shared_run_dir(path: Path | None) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------- curriculum
-def broadcast_curriculum(env, seed: int, ctx: DistContext | None = None) -> None:
+def broadcast_curriculum(env: LeggedEnv, seed: int, ctx: DistContext | None = None) -> None:
     """Before training: every rank takes rank 0's particle filters (fresh, resumed or fine-tuned), and draws its
     particle assignments from a random stream of its own."""
     ctx = ctx or context()
@@ -193,7 +204,7 @@ def broadcast_curriculum(env, seed: int, ctx: DistContext | None = None) -> None
             f.rng = np.random.default_rng([seed, ctx.rank, i])
 
 
-def end_iteration(env, iteration: int, ctx: DistContext | None = None) -> None:
+def end_iteration(env: LeggedEnv, iteration: int, ctx: DistContext | None = None) -> None:
     """The env's once-per-iteration hook with one curriculum for all ranks: the ranks hand their trajectory
     records since the last iteration to rank 0, rank 0 updates the particle filters when due and broadcasts the
     updated ones, so every rank assigns from the same particles and rank 0's checkpoint holds them all."""

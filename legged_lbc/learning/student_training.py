@@ -152,7 +152,8 @@ class StudentRunner(CheckpointedRunner, DistillationRunner):
     def __init__(self, env: LeggedEnv, cfg: StudentTrainConfig, log_dir: str | None,
                  on_iteration: Callable[[int, dict], None] | None = None) -> None:
         self.train_cfg = cfg
-        super().__init__(env, rsl_rl_student_config(cfg), log_dir=log_dir, device=distributed.context().device)
+        with distributed.quiet_unless_main():
+            super().__init__(env, rsl_rl_student_config(cfg), log_dir=log_dir, device=distributed.context().device)
         attach_progress_logger(self, env, asdict(cfg), cfg.max_iterations, on_iteration, postfix=_postfix)
         update_on_all_cores(self.alg)
         self.alg.history_source = lambda: torch.from_numpy(env.observation_history()).to(self.device)

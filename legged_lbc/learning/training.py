@@ -47,6 +47,11 @@ class TeacherModelConfig:
 
 @dataclass
 class TrainConfig:
+    """Under torchrun (README "Distributed training") every key means what it means in one process, per rank:
+    `env.num_envs` envs per rank (the total is world size x it), `ppo.num_mini_batches` per rank, the learning
+    rate unchanged (the adaptive schedule is synced over the ranks), `seed` rank 0's (the others derive theirs);
+    the curriculum's cadence counts the episodes of all ranks."""
+
     seed: int = 1
     max_iterations: int = 300
     num_steps_per_env: int = 24
@@ -92,7 +97,8 @@ class TeacherRunner(CheckpointedRunner, OnPolicyRunner):
     def __init__(self, env: LeggedEnv, cfg: TrainConfig, log_dir: str | None,
                  on_iteration: Callable[[int, dict], None] | None = None) -> None:
         self.train_cfg = cfg
-        super().__init__(env, rsl_rl_config(cfg), log_dir=log_dir, device=distributed.context().device)
+        with distributed.quiet_unless_main():
+            super().__init__(env, rsl_rl_config(cfg), log_dir=log_dir, device=distributed.context().device)
         attach_progress_logger(self, env, asdict(cfg), cfg.max_iterations, on_iteration)
         update_on_all_cores(self.alg)
 
