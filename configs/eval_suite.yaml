@@ -30,3 +30,8 @@ latency_ms: [0.0, 10.0, 20.0, 40.0]
 drives:
   - reference_mlp:../shared/reference/actuators/anymal_c_sea_mlp.txt
   - reference_lstm:../shared/reference/actuators/anydrive_v3_lstm.pt
+# rows that decide comparisons (docs/design.md §9): the rough teacher's acceptance rows, the hard end, and one push
+# and latency row, each with deciding_episodes episodes (the rest: `episodes`, for the plots)
+deciding: [hills=1.0, hills=1.6, steps=0.1, steps=0.25, stairs_up=0.12, stairs_up=0.16, stairs_up=0.2,
+           stairs_down=0.12, push=200, latency=20]
+deciding_episodes: 64

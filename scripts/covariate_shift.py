@@ -17,6 +17,7 @@ from pathlib import Path
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError
 from legged_lbc.eval.imitation import action_error
+from legged_lbc.eval.policies import FTG
 from legged_lbc.learning.checkpoint import STUDENT, TEACHER, Checkpoint, CheckpointError
 
 
@@ -34,6 +35,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         for s in args.student:
+            if s == FTG:
+                raise CheckpointError("--student ftg: 'ftg' is the motion primitives alone, with no network to "
+                                      "compare with the teacher; --student takes a student checkpoint (.pt)")
             Checkpoint.load(s).require_kind(STUDENT)
         Checkpoint.load(args.teacher).require_kind(TEACHER)
     except CheckpointError as exc:

@@ -45,6 +45,7 @@ def test_the_default_suite_covers_the_grid():
     ("drives: [reference_lstm:nowhere/drive.pt]\n", r"drive file 'nowhere/drive.pt' does not exist"),
     ("drives: [magic:x.pt]\n", r"must be TYPE:PATH with TYPE one of"),
     ("push_duration_s: 0\n", r"out of range: push_duration_s"),
+    ("deciding: [hills=0.7]\n", r"deciding rows \['hills=0.7'\] are not cells of the grid"),
 ])
 def test_bad_suite_files_are_refused_naming_the_problem(tmp_path, text, message):
     path = tmp_path / "suite.yaml"
@@ -70,7 +71,7 @@ def test_a_tiny_suite_writes_report_tables_and_plots(tmp_path):
     drives = f"drives: [reference_mlp:{REFERENCE_DIR / 'actuators/anymal_c_sea_mlp.txt'}]\n" if REFERENCE_DIR.is_dir() else ""
     suite.write_text("episodes: 2\nseconds: 1.0\nterrains: [steps]\nterrain_levels: 2\nspeeds_mps: [0.5]\n"
                      "push_impulses_ns: [40.0]\nfriction: [0.4]\npayload_kg: [10.0]\nnoise_scale: [2.0]\n"
-                     "latency_ms: [20.0]\n" + drives)
+                     "latency_ms: [20.0]\ndeciding: [speed=0.5]\ndeciding_episodes: 3\n" + drives)
     out = tmp_path / "report"
     policies = [TEACHER, "ftg", str(REPO_ROOT / "export/anymal_c/student.onnx")]
     proc = subprocess.run([sys.executable, SCRIPT, "--suite", str(suite), *sum((["--policy", p] for p in policies), []),
@@ -84,9 +85,11 @@ def test_a_tiny_suite_writes_report_tables_and_plots(tmp_path):
     assert len(rows[policies[2]]) == len(onnx_jobs) and {r["axis"] for r in rows[policies[2]]} >= {"steps", "push"}
     assert {r["axis"] for r in report["rows"]} >= {"steps", "speed", "push", "friction", "payload", "noise", "latency"}
     assert all("mean_progress_m" in r and "mean_lin_vel_error" in r for r in report["rows"])
+    assert {r["episodes"] for r in report["rows"] if r["axis"] == "speed"} == {3}
+    assert {r["episodes"] for r in report["rows"] if r["axis"] != "speed"} == {2}
     md = (out / "report.md").read_text()
     assert "## push: success / lin error vs lateral push impulse" in md and "teacher_rough.pt (nominal)" in md
-    assert "## latency: success / lin error" in md and "ftg (randomized)" in md
+    assert "## latency: success / lin error" in md and "ftg (randomized)" in md and "| 0.5 (3 ep.) |" in md
     pngs = ["terrain_difficulty", "speed_tracking", "push_latency", "friction_payload_noise"]
     for png in pngs + (["unseen_drives"] if drives else []):
         assert (out / f"{png}.png").stat().st_size > 5000

@@ -53,6 +53,9 @@ class SuiteConfig:
     """Sensing-to-actuation latency, half as observation and half as action delay (mdp/latency.py)."""
     drives: list[str] = field(default_factory=list)
     """Actuators in place of the training one, `TYPE:PATH` (e.g. reference_lstm:FILE.pt); [] skips the drive axes."""
+    deciding: list[str] = field(default_factory=list)
+    """`axis=value` rows that decide comparisons (docs/design.md §9): run with `deciding_episodes` episodes."""
+    deciding_episodes: int = 64
 
     def validate(self) -> None:
         bad = [t for t in self.terrains if t not in SWEEPS]
@@ -80,6 +83,21 @@ class SuiteConfig:
             fixed_latency(ms, 0.005)
         for spec in self.drives:
             drive_config(spec)
+        if self.deciding_episodes < 1:
+            raise ConfigError(f"suite deciding_episodes must be >= 1, got {self.deciding_episodes}")
+        cells = {cell_key(j.axis, j.value) for j in suite_jobs(self)}
+        bad = [d for d in self.deciding if cell_key(*d.partition("=")[::2]) not in cells]
+        if bad:
+            raise ConfigError(f"suite deciding rows {bad} are not cells of the grid (axis=value, e.g. hills=1.0 or "
+                              f"push=200)")
+
+
+def cell_key(axis: str, value: float | str) -> tuple[str, float | str]:
+    """(axis, value) with numeric values as floats, so `hills=1.0` names the cell of amplitude 1."""
+    try:
+        return axis.strip(), float(value)
+    except ValueError:
+        return axis.strip(), str(value).strip()
 
 
 def drive_config(spec: str) -> ActuatorConfig:
@@ -115,6 +133,8 @@ class Job:
     push: float = 0.0
     push_duration_s: float = 5.0
     adjust: Callable[[EnvConfig], None] | None = None
+    episodes: int | None = None
+    """Episodes of this cell (None: the suite's); deciding rows run more."""
 
     @property
     def changes_env(self) -> bool:
@@ -176,6 +196,10 @@ def suite_jobs(cfg: SuiteConfig) -> list[Job]:
             for axis, (terrain, command) in DRIVE_TASKS.items():
                 jobs += [Job(axis, drive_label(d), protocol, terrain=terrain, command=command, adjust=_drive(d))
                          for d in [OWN_DRIVE, *cfg.drives]]
+    if cfg.deciding:
+        deciding = {cell_key(*d.partition("=")[::2]) for d in cfg.deciding}
+        jobs = [replace(j, episodes=cfg.deciding_episodes) if cell_key(j.axis, j.value) in deciding else j
+                for j in jobs]
     return jobs
 
 
@@ -211,12 +235,13 @@ def run_suite(cfg: SuiteConfig, policies: list[str], out_dir: str | Path, progre
     rows = []
     bar = tqdm(total=len(cells), desc="suite", unit="eval", disable=not progress, dynamic_ncols=True)
     for job, p in cells:
+        episodes = job.episodes or cfg.episodes
         if mjcf is None:
-            r = evaluate_policy(p, envs[p], cfg.episodes, cfg.seconds, cfg.seed, terrain=job.terrain,
+            r = evaluate_policy(p, envs[p], episodes, cfg.seconds, cfg.seed, terrain=job.terrain,
                                 command=job.command, push=job.push, nominal=PROTOCOLS[job.protocol],
                                 adjust=job.adjust, push_duration_s=job.push_duration_s)
         else:
-            r = run_sim2sim(p, mjcf, job.terrain, cfg.episodes, cfg.seconds, cfg.seed, job.command, push=job.push,
+            r = run_sim2sim(p, mjcf, job.terrain, episodes, cfg.seconds, cfg.seed, job.command, push=job.push,
                             push_duration_s=job.push_duration_s)
         rows.append({"axis": job.axis, "value": job.value, "protocol": job.protocol, "terrain": job.terrain,
                      "policy": p, **{k: v for k, v in r.as_dict().items() if k != "model"}})

@@ -32,7 +32,7 @@ def report_markdown(report: dict) -> str:
             f"policies: {', '.join(f'`{p}`' for p in policies)}. Each cell: success rate / mean linear-velocity "
             f"tracking error [m/s]; success = no fall and progress along the command ≥ half the commanded "
             f"distance. Pushes act for {suite.get('push_duration_s', 5.0):g} s; an exported (.onnx) policy runs "
-            f"the nominal rows that do not edit the env.\n"]
+            f"the nominal rows that do not edit the env. Rows marked (N ep.) are deciding rows with N episodes.\n"]
     index = {(r["axis"], r["value"], r["policy"], r["protocol"]): r for r in rows}
     cols = [(p, n, pr) for p, n in zip(policies, names) for pr in protocols]
     for axis in dict.fromkeys(r["axis"] for r in rows):
@@ -41,5 +41,7 @@ def report_markdown(report: dict) -> str:
         text.append("|---|" + "---|" * len(cols))
         for v in dict.fromkeys(r["value"] for r in rows if r["axis"] == axis):
             cells = [cell(index.get((axis, v, p, pr))) for p, _, pr in cols]
-            text.append(f"| {value_text(v)} | " + " | ".join(cells) + " |")
+            hit = next((r for r in rows if r["axis"] == axis and r["value"] == v), None)
+            mark = f" ({hit['episodes']} ep.)" if hit and hit["episodes"] != suite["episodes"] else ""
+            text.append(f"| {value_text(v)}{mark} | " + " | ".join(cells) + " |")
     return "\n".join(text) + "\n"

@@ -69,6 +69,9 @@ class DistillationConfig:
 class StudentTrainConfig:
     teacher: str = "export/anymal_c/teacher_rough.pt"
     """The teacher checkpoint; its env config is the base of `env`."""
+    init_from: str | None = None
+    """A student checkpoint whose weights start this student (fine-tuning, e.g. in another randomization): its
+    model must match `model`; fresh optimizer and iteration count. None: the head from the teacher, a new encoder."""
     seed: int = 1
     max_iterations: int = 3000
     num_steps_per_env: int = 24
@@ -177,6 +180,16 @@ class StudentRunner(CheckpointedRunner, DistillationRunner):
             raise CheckpointError(f"teacher '{path}' does not match the teacher model of its config: {exc}") from exc
         self.alg.student.init_from_teacher(self.alg.teacher)
 
+    def init_student_from(self, path: str) -> None:
+        """Start the student from another student checkpoint's weights (fine-tuning)."""
+        from legged_lbc.actuators.base import resolve_path
+
+        ckpt = Checkpoint.load(resolve_path(path)).require_kind(STUDENT)
+        try:
+            self.alg.student.load_state_dict(ckpt.weights, strict=True)
+        except RuntimeError as exc:
+            raise CheckpointError(f"init_from '{path}' does not match the student model of this config: {exc}") from exc
+
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
         """Resume: the student, its frozen teacher copy, the optimizer and the iteration count (β's schedule)."""
@@ -202,6 +215,8 @@ def train_student(cfg: StudentTrainConfig, run_dir: Path, resume: bool = False,
         resume_latest(runner, run_dir)
     else:
         runner.load_teacher(str(teacher_path(cfg)))
+        if cfg.init_from:
+            runner.init_student_from(cfg.init_from)
         state = Checkpoint.load(teacher_path(cfg)).curriculum
         if state and env.curriculum_state():
             try:
