@@ -135,3 +135,12 @@ def test_fixed_latency_splits_and_refuses_what_is_not_whole_steps():
         fixed_latency(12.0, 0.005)
     with pytest.raises(ConfigError, match="whole number"):
         fixed_latency(-10.0, 0.005)
+
+
+def test_the_nominal_protocol_keeps_a_fixed_delay_and_draws_none():
+    from legged_lbc.eval.evaluation import eval_env_config
+
+    cfg = load_config(EnvConfig, overrides=["latency.action_steps=[2,2]", "latency.observation_steps=[0,4]"])
+    nominal = eval_env_config(cfg, 4, 1.0, 0, nominal=True).latency
+    assert nominal.action_steps == [2, 2] and nominal.observation_steps == [0, 0]
+    assert eval_env_config(cfg, 4, 1.0, 0).latency.observation_steps == [0, 4]

@@ -78,13 +78,15 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
                     terrain: str | None = None, nominal: bool = False) -> EnvConfig:
     """The training env config turned into an evaluation one: one episode per env, no timeouts, no random
     pushes; `terrain` (flat or a spec `TYPE[:key=value,...]`) replaces the training terrain. `nominal`: no
-    domain randomization at all (no latency either) and every terrain tile at its type's mean friction."""
+    domain randomization at all (each latency at the low end of its range: a fixed delay stays, a training
+    range [0, d] becomes none) and every terrain tile at its type's mean friction."""
     import copy
 
     cfg = copy.deepcopy(base)
     if nominal:
         cfg.randomization = RandomizationConfig()     # everything off
-        cfg.latency = LatencyConfig()
+        lat = cfg.latency      # no draw per episode: each delay at its range's low end (a fixed delay stays)
+        cfg.latency = LatencyConfig([lat.action_steps[0]] * 2, [lat.observation_steps[0]] * 2)
         cfg.terrain_nominal_friction = True
     if terrain is not None:
         cfg.terrain = terrain
