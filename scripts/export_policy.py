@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from legged_lbc.learning.checkpoint import Checkpoint, save_checkpoint
+from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, save_checkpoint
 from legged_lbc.eval.evaluation import evaluate_checkpoint
 from legged_lbc.learning.policy import checkpoint_train_config
 from legged_lbc.provenance import cpu_name, git_commit
@@ -25,7 +25,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--out", required=True, help="e.g. export/anymal_c/teacher_flat.pt")
     p.add_argument("--command-line", required=True, help="the exact command that trained the checkpoint")
-    p.add_argument("--wall-s", type=float, required=True, help="training wall time [s]")
+    p.add_argument("--wall-s", type=float, help="training wall time [s] (default: the checkpoint's train_wall_s)")
+    p.add_argument("--lineage-wall-s", type=float, help="wall time [s] of the whole lineage, what the run started "
+                   "from included (default: the checkpoint's lineage_wall_s, else --wall-s)")
     p.add_argument("--commit", default=None, help="commit the training ran on (default: HEAD)")
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--seconds", type=float, default=10.0)
@@ -37,9 +39,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--note", default="", help="a line of context for the provenance section")
     args = p.parse_args(argv)
 
-    ckpt = Checkpoint.load(args.checkpoint)
+    try:
+        ckpt = Checkpoint.load(args.checkpoint)
+    except CheckpointError as exc:
+        p.error(str(exc))
+    wall = args.wall_s if args.wall_s is not None else ckpt.train_wall_s
+    if wall is None:
+        p.error(f"{args.checkpoint} carries no train_wall_s (saved before the schema had it): pass --wall-s")
+    lineage = args.lineage_wall_s if args.lineage_wall_s is not None else (
+        ckpt.lineage_wall_s if args.wall_s is None and ckpt.lineage_wall_s is not None else wall)
     lr = ckpt.learning_rate   # where the adaptive schedule was: fine-tuning continues from here
-    shipped = ckpt.with_infos(**({"learning_rate": lr} if lr is not None else {}))
+    shipped = ckpt.with_infos(train_wall_s=wall, lineage_wall_s=lineage,
+                              **({"learning_rate": lr} if lr is not None else {}))
     shipped.pop("optimizer_state_dict", None)
     shipped.pop("teacher_state_dict", None)     # a student runs without its teacher
     out = Path(args.out)
@@ -81,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
 
 - Trained by: `{args.command_line}`
 - Commit: `{args.commit or git_commit()}`; seed {cfg.seed}; iteration {ckpt.iteration}
-- Training wall time: {args.wall_s:.0f} s on {cpu_name()} ({threads} cores, CPU only, torch {__import__('torch').__version__})
+- Training wall time: {wall:.0f} s (lineage, what it started from included: {lineage:.0f} s) on {cpu_name()} ({threads} cores, CPU only, torch {__import__('torch').__version__})
 - Robot {cfg.env.robot}, {cfg.env.num_envs} envs, actuator `{cfg.env.actuator.type}`, actions `{cfg.env.actions.type}`
 - File size: {out.stat().st_size / 1e6:.2f} MB ({'student weights' if ckpt.kind == 'student' else 'actor + critic weights'}, no optimizer state){ingredients}
 - Evaluation (`{eval_cmd}`): {json.dumps(metrics)}

@@ -33,6 +33,21 @@ def test_same_seed_gives_identical_losses(tmp_path):
     assert len(runs[0]) == 3 and runs[0] == runs[1]
 
 
+def test_checkpoints_carry_their_wall_time_across_resumes_and_lineages(tmp_path):
+    """train_wall_s sums a run's resumes; lineage_wall_s adds what a fine-tune started from."""
+    train(_cfg("max_iterations=2"), tmp_path / "a")
+    first = Checkpoint.load(tmp_path / "a" / "model_1.pt")
+    assert first.train_wall_s > 0 and first.lineage_wall_s == pytest.approx(first.train_wall_s)
+    train(_cfg("max_iterations=4"), tmp_path / "a", resume=True)
+    resumed = Checkpoint.load(tmp_path / "a" / "model_3.pt")
+    assert resumed.train_wall_s > first.train_wall_s
+    assert resumed.lineage_wall_s == pytest.approx(resumed.train_wall_s)
+    train(_cfg("max_iterations=1"), tmp_path / "b", init_from=tmp_path / "a" / "model_3.pt")
+    tuned = Checkpoint.load(tmp_path / "b" / "model_0.pt")
+    assert 0 < tuned.train_wall_s < resumed.train_wall_s
+    assert tuned.lineage_wall_s == pytest.approx(resumed.lineage_wall_s + tuned.train_wall_s)
+
+
 def test_sigkill_loses_at_most_one_interval_and_resume_continues(tmp_path):
     run = tmp_path / "run"
     cmd = [sys.executable, str(REPO_ROOT / "scripts" / "train_teacher.py"), "--run-dir", str(run), *SMALL,

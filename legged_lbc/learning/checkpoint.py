@@ -37,6 +37,10 @@ INFO_KEYS = {
     "learning_rate": "the learning rate reached (exported and averaged checkpoints carry no optimizer)",
     "averaged_from": "the checkpoints a weight average was made of",
     "teacher": "a student's teacher checkpoint (path)",
+    "train_wall_s": "wall time [s] this run has trained up to this checkpoint, summed over its resumes (rank 0's "
+                    "clock; evaluation and start-up excluded)",
+    "lineage_wall_s": "train_wall_s plus the lineage_wall_s of what the run started from (a fine-tuned teacher's "
+                      "init checkpoint; a student's teacher, or its init_from student): the training cost behind it",
 }
 """The `infos` schema: key → meaning. Keys outside it are refused by `make_infos`."""
 
@@ -97,6 +101,18 @@ class Checkpoint:
     @property
     def infos(self) -> dict:
         return self.data.get("infos") or {}
+
+    @property
+    def train_wall_s(self) -> float | None:
+        """This run's training wall time up to the checkpoint (None: saved before the schema had it)."""
+        value = self.infos.get("train_wall_s")
+        return None if value is None else float(value)
+
+    @property
+    def lineage_wall_s(self) -> float | None:
+        """The training wall time behind the checkpoint, its starting point's included (None: unknown)."""
+        value = self.infos.get("lineage_wall_s", self.infos.get("train_wall_s"))
+        return None if value is None else float(value)
 
     @property
     def kind(self) -> str:

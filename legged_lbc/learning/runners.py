@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import io
 import random
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -131,11 +132,29 @@ class CheckpointedRunner:
         """Extra infos of this runner's checkpoints (schema keys)."""
         return {}
 
+    _wall_before = 0.0      # train_wall_s of the checkpoint this run resumed from
+    _lineage_base = 0.0     # lineage_wall_s of what the run started from
+    _wall_start: float | None = None
+
+    def start_wall_clock(self) -> None:
+        """Training starts now (`learn`): checkpoints count train_wall_s from here on."""
+        self._wall_start = time.monotonic()
+
+    def inherit_lineage(self, ckpt: Checkpoint) -> None:
+        """The run starts from `ckpt` (init weights, a student's teacher): its lineage adds to this run's."""
+        self._lineage_base = ckpt.lineage_wall_s or 0.0
+
+    def wall_infos(self) -> dict:
+        """train_wall_s and lineage_wall_s up to now."""
+        run = self._wall_before + (0.0 if self._wall_start is None else time.monotonic() - self._wall_start)
+        return {"train_wall_s": run, "lineage_wall_s": self._lineage_base + run}
+
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = make_infos(self.MODEL_KIND, self.obs_dims(), self.env.num_actions, asdict(self.train_cfg),
-                                    self.env.curriculum_state(), **self.checkpoint_infos(), **(infos or {}))
+                                    self.env.curriculum_state(), **self.checkpoint_infos(), **self.wall_infos(),
+                                    **(infos or {}))
         save_checkpoint(saved, path)
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
@@ -152,6 +171,10 @@ class CheckpointedRunner:
             self.current_learning_iteration = ckpt.iteration + 1
             if ckpt.curriculum:
                 self.env.load_curriculum_state(ckpt.curriculum)
+            self._wall_before = ckpt.train_wall_s or 0.0
+            self._lineage_base = (ckpt.lineage_wall_s or 0.0) - self._wall_before
+        else:
+            self.inherit_lineage(ckpt)
         return ckpt.infos
 
 
@@ -189,6 +212,7 @@ def learn(runner, env, run_dir: Path, max_iterations: int) -> None:
     distributed.broadcast_curriculum(env, runner.train_cfg.seed, ctx)
     remaining = max_iterations - runner.current_learning_iteration
     runner.logger.bar.n = runner.current_learning_iteration
+    runner.start_wall_clock()
     try:
         if remaining > 0:
             runner.learn(remaining)

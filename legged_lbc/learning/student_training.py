@@ -179,6 +179,7 @@ class StudentRunner(CheckpointedRunner, DistillationRunner):
         except RuntimeError as exc:
             raise CheckpointError(f"teacher '{path}' does not match the teacher model of its config: {exc}") from exc
         self.alg.student.init_from_teacher(self.alg.teacher)
+        self.inherit_lineage(ckpt)
 
     def init_student_from(self, path: str) -> None:
         """Start the student from another student checkpoint's weights (fine-tuning)."""
@@ -189,6 +190,7 @@ class StudentRunner(CheckpointedRunner, DistillationRunner):
             self.alg.student.load_state_dict(ckpt.weights, strict=True)
         except RuntimeError as exc:
             raise CheckpointError(f"init_from '{path}' does not match the student model of this config: {exc}") from exc
+        self.inherit_lineage(ckpt)   # its lineage includes its own teacher's
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
