@@ -18,11 +18,13 @@ speeds_mps: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2]
 # 0.25 s pushes up to 100 N·s left every learned policy standing, measured), flat, 0.6 m/s forward
 push_impulses_ns: [0.0, 50.0, 100.0, 150.0, 200.0, 250.0]
 push_duration_s: 0.5
-# vs foot friction (every foot), payload on the base, observation noise (x the training amplitudes) and
-# sensing-to-actuation latency (half observation, half action delay); flat, 0.6 m/s forward
+# vs foot friction (every foot), payload on the base and observation noise (x the training amplitudes); flat,
+# 0.6 m/s forward
 friction: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2]
 payload_kg: [0.0, 5.0, 10.0, 15.0]
 noise_scale: [1.0, 2.0, 3.0]
+# vs sensing-to-actuation latency (half observation, half action delay); flat, random commands (the walking
+# criterion's)
 latency_ms: [0.0, 10.0, 20.0, 40.0]
 # drives the policy was not trained on, in place of its own actuator ("real robot" rows: flat with random commands,
 # stairs 0.10 m up): the two real-data ANYmal C drive nets of ../shared/reference/actuators/ (fetch them from their

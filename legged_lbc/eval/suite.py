@@ -24,7 +24,8 @@ from legged_lbc.mdp.latency import fixed_latency
 from legged_lbc.mdp.observation_terms import DEFAULT_NOISE
 
 FLAT_COMMAND = TERRAIN_COMMAND
-"""The flat-ground axes (push, friction, payload, noise, latency) walk 0.6 m/s forward."""
+"""The flat-ground axes push, friction, payload and noise walk 0.6 m/s forward; latency and the drives' flat rows
+take random commands from the evaluation ranges (the walking criterion's)."""
 DRIVE_TASKS = {"drive_flat": ("flat", None),
                "drive_stairs": ("stairs:step_height=0.10,step_width=0.3,direction=up", None)}
 """The unseen-drive axes: flat ground with random commands (tracking) and stairs 0.10 m up."""
@@ -191,7 +192,7 @@ def suite_jobs(cfg: SuiteConfig) -> list[Job]:
         jobs += [Job("friction", m, protocol, command=FLAT_COMMAND, adjust=_friction(m)) for m in cfg.friction]
         jobs += [Job("payload", m, protocol, command=FLAT_COMMAND, adjust=_payload(m)) for m in cfg.payload_kg]
         jobs += [Job("noise", k, protocol, command=FLAT_COMMAND, adjust=_noise(k)) for k in cfg.noise_scale]
-        jobs += [Job("latency", ms, protocol, command=FLAT_COMMAND, adjust=_latency(ms)) for ms in cfg.latency_ms]
+        jobs += [Job("latency", ms, protocol, adjust=_latency(ms)) for ms in cfg.latency_ms]   # random commands
         if cfg.drives:
             for axis, (terrain, command) in DRIVE_TASKS.items():
                 jobs += [Job(axis, drive_label(d), protocol, terrain=terrain, command=command, adjust=_drive(d))
