@@ -9,6 +9,11 @@ Three ways to run it, equal to each other (tests/test_student.py):
 - a window (`act_window`, the ONNX export and the deploy runner): (B, W, D) frames → action, latent;
 - a sequence (`act_sequence`, training): one encoder pass over [context + rollout] with episode starts.
 Inputs are normalized with the teacher's o_t statistics (frozen), so the head sees what the teacher's saw.
+
+As an RL actor (`distribution_cfg`, e.g. rsl_rl's GaussianDistribution with a learned log-std): the mean is the
+deterministic output above, so a DAgger checkpoint starts it unchanged; log-probs, entropy and KL follow rsl_rl's
+model interface (`update_distribution` after `act_sequence`). A checkpoint without the std loads with the default
+std; a deterministic model (evaluation, export) loading an RL checkpoint drops the std and acts with the mean.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import torch.nn as nn
 from tensordict import TensorDict
 
 from rsl_rl.modules import MLP, EmpiricalNormalization, HiddenState
+from rsl_rl.utils import resolve_class
 
 from legged_lbc.learning.models.history_encoders import forward_sequence_episodes, make_history_encoder
 
@@ -30,7 +36,8 @@ class StudentModel(nn.Module):
     def __init__(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str, output_dim: int,
                  history: int = 100, encoder: str = "tcn", latent_dim: int = 64,
                  hidden_dims: tuple[int, ...] | list[int] = (256, 128, 64), activation: str = "elu",
-                 encoder_cfg: dict | None = None, train_head: bool = True, **kwargs) -> None:
+                 encoder_cfg: dict | None = None, train_head: bool = True, distribution_cfg: dict | None = None,
+                 **kwargs) -> None:
         super().__init__()
         self.obs_groups = obs_groups[obs_set]
         self.input_dim = int(sum(obs[g].shape[-1] for g in self.obs_groups))
@@ -42,6 +49,13 @@ class StudentModel(nn.Module):
         self.mlp.requires_grad_(train_head)
         self._state = None
         self._pending: torch.Tensor | None = None   # rows to re-pad at the next forward (episode restarted)
+        self.distribution = None
+        if distribution_cfg is not None:
+            dist_class, dist_cfg = resolve_class(dict(distribution_cfg))
+            self.distribution = dist_class(output_dim, **dist_cfg)
+            if self.distribution.input_dim != output_dim:
+                raise ValueError("the student's distribution must take the head's mean only (state-independent std)")
+        self.register_load_state_dict_pre_hook(_distribution_keys_hook)
 
     # ------------------------------------------------------------------ the three ways to run it
     def frame(self, obs: TensorDict) -> torch.Tensor:
@@ -50,7 +64,8 @@ class StudentModel(nn.Module):
 
     def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None,
                 stochastic_output: bool = False) -> torch.Tensor:
-        """Streaming: consume this step's frame, return the action (the student is deterministic)."""
+        """Streaming: consume this step's frame, return the action: the mean, or with `stochastic_output` (an RL
+        actor only) a sample of the distribution around it."""
         x = self.frame(obs)
         if self._state is None or self._state.buffers and self._state.buffers[0].shape[0] != x.shape[0]:
             self._state = self.encoder.init_state(x)
@@ -58,7 +73,11 @@ class StudentModel(nn.Module):
             self.encoder.reset_state(self._state, self._pending, x)
         self._pending = None
         latent, self._state = self.encoder.step(self._state, x)
-        return self.mlp(torch.cat([x, latent], dim=-1))
+        mean = self.mlp(torch.cat([x, latent], dim=-1))
+        if stochastic_output and self.distribution is not None:
+            self.distribution.update(mean)
+            return self.distribution.sample()
+        return mean
 
     def act_window(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, W, D) raw frames, oldest first → (action (B, A), latent (B, L))."""
@@ -103,8 +122,42 @@ class StudentModel(nn.Module):
 
     @property
     def output_std(self) -> torch.Tensor:
-        """Zero: the student acts deterministically (rsl_rl's logger reads this)."""
-        return torch.zeros(self.output_dim)
+        """The action std (rsl_rl's logger reads this); zero for a deterministic student."""
+        if self.distribution is None:
+            return torch.zeros(self.output_dim)
+        d = self.distribution
+        if getattr(d, "std_type", "scalar") == "log":
+            return d.log_std_param.detach().clamp(*d.log_std_range).exp()
+        return d.std_param.detach().clamp(*d.std_range)
+
+    # ------------------------------------------------------------------ the RL actor (rsl_rl's MLPModel interface)
+    def update_distribution(self, mean: torch.Tensor) -> None:
+        """Set the action distribution around `mean` (e.g. `act_sequence`'s actions) for the accessors below."""
+        self._require_distribution().update(mean)
+
+    @property
+    def output_mean(self) -> torch.Tensor:
+        return self._require_distribution().mean
+
+    @property
+    def output_entropy(self) -> torch.Tensor:
+        return self._require_distribution().entropy
+
+    @property
+    def output_distribution_params(self) -> tuple[torch.Tensor, ...]:
+        return self._require_distribution().params
+
+    def get_output_log_prob(self, outputs: torch.Tensor) -> torch.Tensor:
+        return self._require_distribution().log_prob(outputs)
+
+    def get_kl_divergence(self, old_params: tuple[torch.Tensor, ...],
+                          new_params: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        return self._require_distribution().kl_divergence(old_params, new_params)
+
+    def _require_distribution(self):
+        if self.distribution is None:
+            raise RuntimeError("this student is deterministic: build it with distribution_cfg to use it as an RL actor")
+        return self.distribution
 
     @torch.no_grad()
     def init_from_teacher(self, teacher: nn.Module) -> None:
@@ -120,3 +173,16 @@ class StudentModel(nn.Module):
             raise ValueError(f"teacher o_t / latent sizes {teacher.proprio_dim} / {teacher.latent_dim} differ from the "
                              f"student's {d} / {self.latent_dim}")
         self.mlp.load_state_dict(teacher.mlp.state_dict())
+
+
+def _distribution_keys_hook(module: StudentModel, state_dict: dict, prefix: str, *args) -> None:
+    """Load-time compatibility of the action distribution's parameters: a deterministic student ignores them (it
+    acts with the mean, which is all of an RL checkpoint that evaluation and export use); an RL actor loading a
+    checkpoint without them (DAgger) keeps its default std."""
+    key = prefix + "distribution."
+    if module.distribution is None:
+        for k in [k for k in state_dict if k.startswith(key)]:
+            del state_dict[k]
+        return
+    for name, value in module.distribution.state_dict().items():
+        state_dict.setdefault(key + name, value.clone())
