@@ -9,6 +9,11 @@
              --train-iterations N also times N training iterations of each (PPO / distillation).
   distributed  teacher training as 1 process x 2 threads vs 2 ranks x 1 thread (torchrun, gloo) on the same total
              env count, alternating: env steps/s, s/iteration, gradient all-reduce and all collectives per iteration.
+  teacher    fine-tune the rough teacher under a wall-time limit, evaluating the acceptance rows every K iterations
+             (evaluation excluded from the clock; confirmed at 64 episodes on another seed once all hold): the wall
+             time and env steps at which they held, steps/s, the CPU, a success-vs-wall-time plot.
+  symmetry   how far a teacher is from a mirror-symmetric policy on a short rollout of its own training env:
+             |pi(mirror o) - mirror pi(o)| / |pi(o)| per mirror (legged_lbc/learning/symmetry.py).
   inference  per-step latency of an exported ONNX policy on one thread: the network alone (onnxruntime), the
              deploy runner's whole step (observation + history + network + FTG + IK) and PyTorch's forward
              pass of the same checkpoint; median and 99th percentile.
@@ -16,6 +21,9 @@
 Examples:
   python scripts/benchmark.py sim --num-envs 256 --json bench.json
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
+  python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \
+      --run-dir runs/bench_teacher --json teacher.json --plot teacher.png
+  python scripts/benchmark.py symmetry --policy export/anymal_c/teacher_flat.pt --json symmetry.json
   python scripts/benchmark.py distributed --num-envs 256 --iterations 8 --rounds 2 --json dist.json
   python scripts/benchmark.py inference --policy export/anymal_c/teacher_rough.onnx --json inference.json
   python scripts/benchmark.py rollout --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \
@@ -98,6 +106,31 @@ def bench_sim(args: argparse.Namespace) -> dict:
                 "of the env run (envs reset during the round differ)",
     }
     env.close()
+    return out
+
+
+def bench_symmetry(args: argparse.Namespace) -> dict:
+    """Relative asymmetry of a teacher, averaged over the steps of a rollout with its own (deterministic) actions."""
+    from legged_lbc.learning.policy import checkpoint_train_config, load_policy
+    from legged_lbc.learning.symmetry import SymmetryAugmentation, policy_asymmetry
+
+    cfg = checkpoint_train_config(args.policy, [f"env.num_envs={args.num_envs}", f"env.seed={args.seed}"]
+                                  + args.overrides).env
+    env = LeggedEnv(cfg)
+    policy = load_policy(args.policy, env)
+    mirror = SymmetryAugmentation(args.mode).bind(env)
+    obs, samples = env.get_observations(), []
+    with torch.inference_mode():
+        for t in range(args.warmup + args.steps):
+            if t >= args.warmup and (t - args.warmup) % args.every == 0:
+                samples.append(policy_asymmetry(policy, obs, mirror))
+            obs, *_ = env.step(policy(obs))
+    env.close()
+    out = {k: float(np.mean([s[k] for s in samples])) for k in samples[0]}
+    out.update({"policy": str(args.policy), "mode": args.mode, "terrain": cfg.terrain, "num_envs": cfg.num_envs,
+                "steps": args.steps, "samples": len(samples), "cpu": cpu_name(),
+                "note": "|pi(M o) - M pi(o)| / |pi(o)| over envs, averaged over the sampled steps (0: symmetric); "
+                        "_frequency / _residual: the FTG action's 4 frequency offsets and 12 foot residuals"})
     return out
 
 
@@ -203,6 +236,32 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--run-dir", help="keep the run's checkpoints and TensorBoard logs here (default: a temp dir)")
     w.add_argument("--json", help="also write the result here")
     w.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
+    t = sub.add_parser("teacher", help="rough teacher: wall time and env steps to the acceptance rows")
+    t.add_argument("--time-limit-h", type=float, required=True, help="training wall-time budget [h] (> 0)")
+    t.add_argument("--init-from", default=str(REPO_ROOT / "export" / "anymal_c" / "teacher_flat.pt"),
+                   help="checkpoint to fine-tune from (default: the shipped flat teacher); 'none': from scratch")
+    t.add_argument("--config", default=str(REPO_ROOT / "configs" / "teacher_rough.yaml"))
+    t.add_argument("--eval-every", type=int, default=50, help="iterations between acceptance checks")
+    t.add_argument("--rows", action="append", help="only this acceptance row (repeatable; default: all)")
+    t.add_argument("--episodes", type=int, default=32, help="episodes per check")
+    t.add_argument("--confirm-episodes", type=int, default=64, help="episodes per check of the confirmation")
+    t.add_argument("--seconds", type=float, default=10.0, help="episode length of the checks [s]")
+    t.add_argument("--eval-seed", type=int, default=123)
+    t.add_argument("--confirm-seed", type=int, default=11)
+    t.add_argument("--run-dir", help="keep the run's checkpoints and TensorBoard logs here (default: a temp dir)")
+    t.add_argument("--plot", help="write the success-vs-wall-time plot here (PNG)")
+    t.add_argument("--json", help="also write the result here")
+    t.add_argument("overrides", nargs="*", help="config overrides key.sub=value (e.g. ppo.symmetry=lr)")
+    y = sub.add_parser("symmetry", help="how far a teacher is from a mirror-symmetric policy")
+    y.add_argument("--policy", required=True, help="a teacher checkpoint (.pt)")
+    y.add_argument("--mode", default="lr_fb", help="lr or lr_fb (the front-back copy is refused on stairs)")
+    y.add_argument("--num-envs", type=int, default=32)
+    y.add_argument("--steps", type=int, default=100, help="policy steps of the rollout that are sampled")
+    y.add_argument("--every", type=int, default=5, help="sample every N-th step")
+    y.add_argument("--warmup", type=int, default=50, help="policy steps before sampling (robots settle)")
+    y.add_argument("--seed", type=int, default=123)
+    y.add_argument("--json", help="also write the result here")
+    y.add_argument("overrides", nargs="*", help="env overrides key.sub=value")
     i = sub.add_parser("inference", help="per-step latency of an ONNX policy, its runner and PyTorch (1 thread)")
     i.add_argument("--policy", required=True, help="an ONNX file from scripts/export_onnx.py")
     i.add_argument("--checkpoint", help="its PyTorch checkpoint (default: the metadata's file next to the ONNX file)")
@@ -231,7 +290,25 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--json", help="also write the result here")
     d.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
     args = parser.parse_args(argv)
-    if args.cmd == "distributed":
+    if args.cmd == "teacher":
+        from legged_lbc.config import ConfigError
+        from legged_lbc.eval.teacher_benchmark import bench_teacher, select_rows
+
+        if not args.time_limit_h > 0:
+            t.error(f"--time-limit-h must be > 0 hours, got {args.time_limit_h}")
+        if min(args.eval_every, args.episodes, args.confirm_episodes) < 1 or not args.seconds > 0:
+            t.error("--eval-every, --episodes and --confirm-episodes must be >= 1 and --seconds > 0")
+        args.init_from = None if args.init_from == "none" else args.init_from
+        if args.init_from and not Path(args.init_from).is_file():
+            t.error(f"--init-from '{args.init_from}' does not exist")
+        try:
+            select_rows(args.rows)
+        except ConfigError as exc:
+            t.error(str(exc))
+        out = bench_teacher(args)
+    elif args.cmd == "symmetry":
+        out = bench_symmetry(args)
+    elif args.cmd == "distributed":
         from legged_lbc.learning.dist_benchmark import bench_distributed
 
         if args.num_envs % args.threads:

@@ -14,6 +14,7 @@ from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import TEACHER, Checkpoint
 from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
                                          seed_everything, update_on_all_cores)
+from legged_lbc.learning.symmetry import SymmetryAugmentation, check_mode
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
@@ -33,6 +34,19 @@ class PPOConfig:
     desired_kl: float = 0.01
     schedule: str = "adaptive"
     max_grad_norm: float = 1.0
+    symmetry: str | bool = "off"
+    """Mirror copies for rsl_rl's symmetry extension (legged_lbc/learning/symmetry.py): off; lr (left–right: each
+    minibatch x2); lr_fb (also front–back and both: x4; refused on directional terrain such as stairs). YAML reads a
+    bare `off` as false: both mean off. Off, the algorithm config is exactly what it is without these keys."""
+    symmetry_augmentation: bool = True
+    """With a symmetry mode: append the mirrored samples to every minibatch (data augmentation)."""
+    mirror_loss_coeff: float = 0.0
+    """With a symmetry mode: weight of rsl_rl's mirror loss, MSE(π(mirror o), mirror π(o)); 0: logged only."""
+
+    def validate(self) -> None:
+        self.symmetry = check_mode(self.symmetry)
+        if self.mirror_loss_coeff < 0:
+            raise ConfigError(f"ppo.mirror_loss_coeff must be >= 0, got {self.mirror_loss_coeff}")
 
 
 @dataclass
@@ -73,7 +87,7 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
         "num_steps_per_env": cfg.num_steps_per_env,
         "save_interval": cfg.save_interval,
         "obs_groups": {"actor": ["policy", "privileged"], "critic": ["critic"]},
-        "algorithm": {"class_name": "PPO", **asdict(cfg.ppo)},
+        "algorithm": algorithm_config(cfg.ppo),
         "actor": {"class_name": "legged_lbc.learning.models.teacher:TeacherModel", "hidden_dims": m.hidden_dims,
                   "activation": m.activation, "latent_dim": m.latent_dim,
                   "obs_normalization": m.obs_normalization, "distribution_cfg": dist},
@@ -82,6 +96,19 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
         "logger": "tensorboard",
         "check_for_nan": True,
     }
+
+
+def algorithm_config(ppo: PPOConfig) -> dict:
+    """rsl_rl's PPO keyword arguments; with `ppo.symmetry` on also `symmetry_cfg` (mirrored samples are never
+    counted as env steps: rsl_rl counts num_steps_per_env x num_envs)."""
+    alg = asdict(ppo)
+    mode = check_mode(alg.pop("symmetry"))
+    augment, coeff = alg.pop("symmetry_augmentation"), alg.pop("mirror_loss_coeff")
+    alg = {"class_name": "PPO", **alg}
+    if mode != "off":
+        alg["symmetry_cfg"] = {"use_data_augmentation": augment, "use_mirror_loss": coeff > 0,
+                               "mirror_loss_coeff": coeff, "data_augmentation_func": SymmetryAugmentation(mode)}
+    return alg
 
 
 FINETUNE_LEARNING_RATE = 5e-5
@@ -97,8 +124,12 @@ class TeacherRunner(CheckpointedRunner, OnPolicyRunner):
     def __init__(self, env: LeggedEnv, cfg: TrainConfig, log_dir: str | None,
                  on_iteration: Callable[[int, dict], None] | None = None) -> None:
         self.train_cfg = cfg
+        rl_cfg = rsl_rl_config(cfg)
+        symmetry = rl_cfg["algorithm"].get("symmetry_cfg")
+        if symmetry is not None:   # refuse a mirror that does not fit this env before anything is built
+            symmetry["data_augmentation_func"].bind(env)
         with distributed.quiet_unless_main():
-            super().__init__(env, rsl_rl_config(cfg), log_dir=log_dir, device=distributed.context().device)
+            super().__init__(env, rl_cfg, log_dir=log_dir, device=distributed.context().device)
         attach_progress_logger(self, env, asdict(cfg), cfg.max_iterations, on_iteration)
         update_on_all_cores(self.alg)
 

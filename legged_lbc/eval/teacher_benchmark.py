@@ -1,0 +1,198 @@
+"""`benchmark.py teacher`: a benchmark of the result, not of the step. Train the rough teacher (by default
+`configs/teacher_rough.yaml` fine-tuned from the flat teacher) under a wall-time limit, evaluate the acceptance
+rows every K iterations (evaluation excluded from the training clock), and once all hold confirm them with more
+episodes on another seed; report the training wall time and env steps at which they held, and plot each row's
+success against training wall time.
+
+Env steps are iterations × num_steps_per_env × num_envs: mirrored samples (`ppo.symmetry`) never count."""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from legged_lbc.config import ConfigError, load_config
+from legged_lbc.env import LeggedEnv
+from legged_lbc.eval.compare import PROTOCOLS
+from legged_lbc.eval.evaluation import eval_env_config, evaluate
+from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
+from legged_lbc.provenance import cpu_name, git_commit
+
+WALKS = "walks"
+"""The threshold of the flat row: the walking criterion (`EvalResult.walks()`), not a success rate."""
+
+
+@dataclass(frozen=True)
+class AcceptanceRow:
+    name: str
+    terrain: str
+    thresholds: dict[str, float | str]
+    """Protocol ('randomized', 'nominal') → lowest success rate, or WALKS."""
+
+
+ACCEPTANCE_ROWS = (
+    AcceptanceRow("hills 1.0", "hills:amplitude=1.0,roughness=0.03,frequency=0.6",
+                  {"nominal": 0.9, "randomized": 0.75}),
+    AcceptanceRow("steps 0.10", "steps:width=0.3,height=0.10", {"nominal": 0.95, "randomized": 0.95}),
+    AcceptanceRow("stairs 0.12 up", "stairs:step_height=0.12,step_width=0.3,direction=up",
+                  {"nominal": 0.95, "randomized": 0.95}),
+    AcceptanceRow("stairs 0.12 down", "stairs:step_height=0.12,step_width=0.3,direction=down",
+                  {"nominal": 0.95, "randomized": 0.95}),
+    AcceptanceRow("flat", "flat", {"nominal": WALKS}),
+)
+"""The rough teacher's acceptance rows (issue #21), every (row, protocol) a check that must hold."""
+
+
+class _Stop(Exception):
+    """Raised from the iteration callback: the rows held (confirmed) or the time limit was reached."""
+
+
+def select_rows(names: list[str] | None) -> tuple[AcceptanceRow, ...]:
+    """The table, or the rows named (ConfigError naming an unknown one)."""
+    if not names:
+        return ACCEPTANCE_ROWS
+    known = {r.name: r for r in ACCEPTANCE_ROWS}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ConfigError(f"unknown acceptance row(s) {unknown}; rows: {list(known)}")
+    return tuple(known[n] for n in names)
+
+
+def evaluate_rows(policy, env_cfg, rows: tuple[AcceptanceRow, ...], episodes: int, seconds: float,
+                  seed: int) -> list[dict]:
+    """Every (row, protocol) check on fresh seeded episodes: success rate, whether it holds, the metrics."""
+    out = []
+    for row in rows:
+        for protocol, threshold in row.thresholds.items():
+            env = LeggedEnv(eval_env_config(env_cfg, episodes, seconds, seed, row.terrain, PROTOCOLS[protocol]))
+            try:
+                r = evaluate(env, policy, seconds)
+            finally:
+                env.close()
+            holds = r.walks() if threshold == WALKS else r.success_rate >= threshold
+            out.append({"row": row.name, "protocol": protocol, "terrain": row.terrain, "threshold": threshold,
+                        "success_rate": r.success_rate, "holds": bool(holds), "metrics": r.as_dict()})
+    return out
+
+
+def bench_teacher(args: argparse.Namespace) -> dict:
+    """Train, check, confirm; the result as a JSON-able dict (see the module docstring)."""
+    cfg = load_config(TrainConfig, args.config, ["max_iterations=1000000"] + list(args.overrides))
+    rows = select_rows(args.rows)
+    limit_s = args.time_limit_h * 3600.0
+    steps_per_it = cfg.num_steps_per_env * cfg.env.num_envs
+    holder: dict = {}
+    clock = {"start": time.perf_counter(), "eval_s": 0.0, "first_it": None}
+    train_stats: list[dict] = []
+    evaluations: list[dict] = []
+    confirmations: list[dict] = []
+    out: dict = {"held": False, "wall_s_to_accept": None, "env_steps_to_accept": None, "iteration_to_accept": None}
+
+    def checks(runner: TeacherRunner, episodes: int, seed: int) -> tuple[list[dict], float]:
+        t0 = time.perf_counter()
+        results = evaluate_rows(runner.get_inference_policy(), cfg.env, rows, episodes, args.seconds, seed)
+        runner.alg.train_mode()
+        dt = time.perf_counter() - t0
+        clock["eval_s"] += dt
+        return results, dt
+
+    def on_iteration(it: int, stats: dict) -> None:
+        runner: TeacherRunner = holder["runner"]
+        runner.logger.bar.total = None   # runs to acceptance or the time limit: no fixed total
+        train_stats.append(stats)
+        clock["first_it"] = it if clock["first_it"] is None else clock["first_it"]
+        train_s = time.perf_counter() - clock["start"] - clock["eval_s"]
+        done_its = it + 1 - clock["first_it"]
+        if done_its % args.eval_every and train_s < limit_s:
+            return
+        entry = {"iteration": it, "train_wall_s": train_s, "env_steps": done_its * steps_per_it,
+                 "wall_s": time.perf_counter() - clock["start"]}
+        entry["results"], entry["eval_s"] = checks(runner, args.episodes, args.eval_seed)
+        entry["all_hold"] = all(r["holds"] for r in entry["results"])
+        evaluations.append(entry)
+        summary = ", ".join(f"{r['row']} {r['protocol'][:3]} {r['success_rate']:.2f}" for r in entry["results"])
+        print(f"\n[teacher] it {it} train {train_s:.0f}s: {summary}", flush=True)
+        if entry["all_hold"]:
+            results, dt = checks(runner, args.confirm_episodes, args.confirm_seed)
+            held = all(r["holds"] for r in results)
+            confirmations.append({"iteration": it, "train_wall_s": train_s, "eval_s": dt, "all_hold": held,
+                                  "results": results})
+            print(f"[teacher] confirmation at {args.confirm_episodes} episodes, seed {args.confirm_seed}: "
+                  f"{'held' if held else 'failed'}", flush=True)
+            if held:
+                out.update(held=True, wall_s_to_accept=train_s, env_steps_to_accept=entry["env_steps"],
+                           iteration_to_accept=it)
+                if args.run_dir:
+                    runner.save(str(Path(args.run_dir) / "model_accepted.pt"))
+                    out["checkpoint"] = str(Path(args.run_dir) / "model_accepted.pt")
+                raise _Stop
+        if train_s >= limit_s:
+            raise _Stop
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = Path(args.run_dir or tmp)
+        try:
+            train(cfg, run_dir, on_iteration=on_iteration, runner_holder=holder, init_from=args.init_from)
+        except _Stop:
+            pass
+    wall_s = time.perf_counter() - clock["start"]
+    per_it = train_stats[1:] or train_stats   # the first iteration includes start-up
+    train_s = wall_s - clock["eval_s"]
+    iterations = len(train_stats)
+    out.update({
+        "time_limit_s": limit_s, "iterations": iterations, "env_steps": iterations * steps_per_it,
+        "train_wall_s": train_s, "eval_s_total": clock["eval_s"], "wall_s": wall_s,
+        "env_steps_per_s": iterations * steps_per_it / max(train_s, 1e-9),
+        "env_steps_per_s_during_collection": float(np.mean([s["env_steps_per_s"] for s in per_it])) if per_it else None,
+        "cpu": cpu_name(), "commit": git_commit(), "config": str(args.config), "overrides": list(args.overrides),
+        "init_from": str(args.init_from) if args.init_from else None, "seed": cfg.seed,
+        "num_envs": cfg.env.num_envs, "num_steps_per_env": cfg.num_steps_per_env, "symmetry": cfg.ppo.symmetry,
+        "episodes": args.episodes, "confirm_episodes": args.confirm_episodes, "seconds": args.seconds,
+        "eval_seed": args.eval_seed, "confirm_seed": args.confirm_seed, "eval_every": args.eval_every,
+        "rows": [asdict(r) for r in rows], "evaluations": evaluations, "confirmations": confirmations,
+    })
+    if args.plot:
+        out["plot"] = str(plot_success(out, args.plot))
+    held = (f"held at {out['wall_s_to_accept']:.0f} s of training, {out['env_steps_to_accept']} env steps"
+            if out["held"] else f"did not hold within {limit_s:.0f} s")
+    print(f"[teacher] acceptance rows {held} ({out['env_steps_per_s']:.0f} env steps/s, {out['cpu']})", flush=True)
+    return out
+
+
+def plot_success(report: dict, path: str | Path) -> Path:
+    """Success of each (row, protocol) against training wall time [h]; thresholds dashed, confirmations marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    evals = report["evaluations"]
+    hours = [e["train_wall_s"] / 3600.0 for e in evals]
+    keys = [(r["row"], r["protocol"]) for r in evals[0]["results"]] if evals else []
+    for k, (row, protocol) in enumerate(keys):
+        color = f"C{k % 10}"
+        ys = [e["results"][k]["success_rate"] for e in evals]
+        ax.plot(hours, ys, "o-", color=color, ms=3, label=f"{row} ({protocol})")
+        threshold = evals[0]["results"][k]["threshold"]
+        if threshold != WALKS:
+            ax.axhline(float(threshold), color=color, ls=":", lw=0.8)
+    for c in report["confirmations"]:
+        ax.axvline(c["train_wall_s"] / 3600.0, color="green" if c["all_hold"] else "grey", ls="--", lw=1)
+    ax.set_xlabel("training wall time [h] (evaluation excluded)")
+    ax.set_ylabel(f"success ({report['episodes']} episodes, seed {report['eval_seed']})")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(f"teacher benchmark: {report['num_envs']} envs, symmetry {report['symmetry']}, {report['cpu']}",
+                 fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

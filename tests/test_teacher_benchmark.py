@@ -1,0 +1,89 @@
+"""`benchmark.py teacher` (legged_lbc/eval/teacher_benchmark.py) at toy scale: its JSON, evaluation kept off the
+training clock, the confirmation that stops it, the plot, and the refusal of bad input."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from legged_lbc import REPO_ROOT
+from legged_lbc.eval import teacher_benchmark as tb
+
+def script_main(name: str):
+    """scripts/<name>.py's `main`, imported in this process."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"script_{name}", REPO_ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
+TOY = ["env.num_envs=8", "num_steps_per_env=4", "env.num_threads=1"]
+
+
+def test_toy_rough_run_writes_json_and_plot(tmp_path):
+    """The rough config, tiny: the time limit ends it at the first iteration, after one real evaluation of
+    every acceptance check."""
+    out_json, png = tmp_path / "t.json", tmp_path / "t.png"
+    main = script_main("benchmark")
+    assert main(["teacher", "--time-limit-h", "1e-6", "--eval-every", "1", "--episodes", "2", "--confirm-episodes",
+                 "2", "--seconds", "0.5", "--json", str(out_json), "--plot", str(png), *TOY]) == 0
+    r = json.loads(out_json.read_text())
+    checks = [(row.name, p) for row in tb.ACCEPTANCE_ROWS for p in row.thresholds]
+    assert len(checks) == 9
+    assert r["held"] is False and r["wall_s_to_accept"] is None and r["confirmations"] == []
+    assert r["iterations"] == 1 and r["env_steps"] == 1 * 4 * 8
+    (ev,) = r["evaluations"]
+    assert [(x["row"], x["protocol"]) for x in ev["results"]] == checks
+    assert all(0.0 <= x["success_rate"] <= 1.0 and x["metrics"]["episodes"] == 2 for x in ev["results"])
+    assert ev["eval_s"] > 0 and r["eval_s_total"] == pytest.approx(ev["eval_s"])
+    assert r["train_wall_s"] == pytest.approx(r["wall_s"] - r["eval_s_total"])
+    assert r["cpu"] and r["env_steps_per_s"] > 0 and r["init_from"].endswith("teacher_flat.pt")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_confirmed_rows_stop_the_run_with_evaluation_off_the_clock(tmp_path, monkeypatch):
+    """With the checks stubbed (0.4 s each, failing at the first evaluation, holding after): it stops at the
+    second evaluation once the confirmation holds, reports that iteration's training time and env steps, and
+    the evaluations' time is not on the training clock."""
+    calls = []
+
+    def fake(policy, env_cfg, rows, episodes, seconds, seed):
+        calls.append((episodes, seed))
+        time.sleep(0.4)
+        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 1.0,
+                 "holds": len(calls) > 1, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+
+    monkeypatch.setattr(tb, "evaluate_rows", fake)
+    out_json = tmp_path / "t.json"
+    main = script_main("benchmark")
+    main(["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
+          "--time-limit-h", "1", "--eval-every", "1", "--episodes", "3", "--confirm-episodes", "5", "--rows", "flat",
+          "--run-dir", str(tmp_path / "run"), "--json", str(out_json), *TOY])
+    r = json.loads(out_json.read_text())
+    assert calls == [(3, 123), (3, 123), (5, 11)]        # check, check, confirmation on another seed
+    assert r["held"] and r["iteration_to_accept"] == 1 and r["env_steps_to_accept"] == 2 * 4 * 8
+    first, second = r["evaluations"]
+    assert r["wall_s_to_accept"] == second["train_wall_s"]
+    assert second["wall_s"] - first["wall_s"] >= first["eval_s"] >= 0.4
+    # the training clock advanced by the wall time between the checks minus the first check's 0.4 s
+    assert second["train_wall_s"] - first["train_wall_s"] == pytest.approx(
+        second["wall_s"] - first["wall_s"] - first["eval_s"], abs=1e-3)
+    assert r["eval_s_total"] >= 1.2 and r["train_wall_s"] == pytest.approx(r["wall_s"] - r["eval_s_total"])
+    assert (tmp_path / "run" / "model_accepted.pt").is_file()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--time-limit-h", "0"], "--time-limit-h must be > 0 hours, got 0.0"),
+    (["--time-limit-h", "-2"], "--time-limit-h must be > 0 hours, got -2.0"),
+    (["--time-limit-h", "1", "--rows", "hills 2.0"], "unknown acceptance row(s) ['hills 2.0']"),
+])
+def test_bad_input_is_refused_with_one_line(args, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        script_main("benchmark")(["teacher", *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and " teacher: error: " in err[-1] and message in err[-1]
