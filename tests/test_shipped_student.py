@@ -5,7 +5,6 @@ baseline beats the behaviour-cloning one at equal budget on 12 cm stairs down.""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from legged_lbc import REPO_ROOT

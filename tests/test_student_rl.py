@@ -117,7 +117,7 @@ def test_streaming_mean_matches_dagger_over_a_rollout_with_resets(student_ckpt):
 def test_critic_warms_up_before_the_actor_learns_and_the_imitation_weight_anneals(student_ckpt):
     runner = _runner(student_ckpt, ["algorithm.warmup_max_iterations=2", "algorithm.warmup_ev=2.0",
                                     "algorithm.imitation_weight=0.5", "algorithm.imitation_anneal_iterations=4"])
-    alg, env = runner.alg, runner.env
+    alg = runner.alg
     actor0, critic0 = _params(alg.actor), _params(alg.critic)
     seen = []
     runner.logger.on_iteration = lambda it, s: seen.append(dict(s["losses"]))

@@ -14,7 +14,7 @@ a critic on the student's own history, no teacher, a budget in robot time."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -34,8 +34,7 @@ from legged_lbc.learning.student_rl import CRITIC_MODES
 from legged_lbc.learning.target_world import (EstimateRewardEnv, TargetWorldConfig, check_world,
                                               history_critic_config, iterations_for)
 from legged_lbc.learning.student_training import StudentModelConfig, StudentTrainConfig, rsl_rl_student_config
-from legged_lbc.learning.training import TrainConfig, rsl_rl_config
-from legged_lbc.mdp.terrain_stage import global_env_offset
+from legged_lbc.learning.training import TrainConfig, make_rank_env, rsl_rl_config
 
 
 @dataclass
@@ -224,14 +223,6 @@ def report_critic_check(it: int, stats: dict) -> None:
               f"on this roll-in, {phase}", flush=True)
 
 
-def _make_rank_env(env_cfg: EnvConfig, seed: int, env_class: type[LeggedEnv]) -> LeggedEnv:
-    """`training.make_rank_env` with the env's class (the target world's rewards)."""
-    ctx = distributed.context()
-    rank_cfg = replace(env_cfg, seed=distributed.rank_seed(seed, ctx.rank), num_threads=env_cfg.num_threads or ctx.threads)
-    with global_env_offset(ctx.rank * env_cfg.num_envs):
-        return env_class(rank_cfg)
-
-
 def train_student_rl(cfg: StudentRLTrainConfig, run_dir: Path, resume: bool = False,
                      on_iteration: Callable[[int, dict], None] | None = None,
                      runner_holder: dict | None = None) -> StudentRLRunner:
@@ -240,7 +231,7 @@ def train_student_rl(cfg: StudentRLTrainConfig, run_dir: Path, resume: bool = Fa
     seed_everything(distributed.rank_seed(cfg.seed, distributed.context().rank))
     cfg.env.seed = cfg.seed
     ctx = distributed.context()
-    env = _make_rank_env(cfg.env, cfg.seed, EstimateRewardEnv if cfg.target.enabled else LeggedEnv)
+    env = make_rank_env(cfg.env, cfg.seed, EstimateRewardEnv if cfg.target.enabled else LeggedEnv)
     robot_step_s = cfg.num_steps_per_env * env.num_envs * ctx.world_size * env.dt
     if cfg.target.robot_time_s is not None:
         cfg.max_iterations = iterations_for(cfg.target.robot_time_s, cfg.num_steps_per_env, env.num_envs,

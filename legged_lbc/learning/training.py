@@ -180,12 +180,13 @@ def make_env(cfg: TrainConfig) -> LeggedEnv:
     return make_rank_env(cfg.env, cfg.seed)
 
 
-def make_rank_env(env_cfg: EnvConfig, seed: int) -> LeggedEnv:
-    """This rank's envs of `env_cfg` (see `make_env`; in a single process the config's own env)."""
+def make_rank_env(env_cfg: EnvConfig, seed: int, env_class: type[LeggedEnv] = LeggedEnv) -> LeggedEnv:
+    """This rank's envs of `env_cfg` (see `make_env`; in a single process the config's own env), of `env_class`
+    (a `LeggedEnv` subclass, e.g. the target world's rewards)."""
     ctx = distributed.context()
     rank_cfg = replace(env_cfg, seed=distributed.rank_seed(seed, ctx.rank), num_threads=env_cfg.num_threads or ctx.threads)
     with global_env_offset(ctx.rank * env_cfg.num_envs):
-        return LeggedEnv(rank_cfg)
+        return env_class(rank_cfg)
 
 
 def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
