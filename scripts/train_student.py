@@ -22,16 +22,14 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
-import yaml
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import CheckpointError
-from legged_lbc.learning.runners import check_resume
+from legged_lbc.learning.runners import check_resume, run_training
 from legged_lbc.learning.student_training import StudentTrainConfig, load_student_config, train_student
 
 
@@ -64,23 +62,8 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = distributed.shared_run_dir(run_dir)
     except (ConfigError, CheckpointError) as exc:
         distributed.fail(parser, str(exc))
-    if ctx.is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        if not args.resume:
-            (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
-        print(f"run dir: {run_dir}" + (f" ({ctx.world_size} processes, {ctx.backend})" if ctx.enabled else ""))
-
-    distributed.STOP.install(ctx, None if args.time_limit_min is None else 60.0 * args.time_limit_min)
-    try:
-        train_student(cfg, run_dir, resume=bool(args.resume))
-    except KeyboardInterrupt:   # rank 0 reports the interruption (torchrun's exit code); the other ranks ended cleanly
-        return 130 if ctx.is_main else 0
-    except (ConfigError, CheckpointError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        distributed.close()
-    return 0
+    return run_training(ctx, run_dir, cfg, bool(args.resume), args.time_limit_min,
+                        lambda: train_student(cfg, run_dir, resume=bool(args.resume)))
 
 
 if __name__ == "__main__":

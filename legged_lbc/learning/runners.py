@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from dataclasses import asdict
 
+from legged_lbc.config import ConfigError
 from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import (Checkpoint, CheckpointError, latest_checkpoint, make_infos,
                                            remove_partial_writes, save_checkpoint)
@@ -176,6 +177,34 @@ class CheckpointedRunner:
         else:
             self.inherit_lineage(ckpt)
         return ckpt.infos
+
+
+def run_training(ctx, run_dir: Path, cfg, resume: bool, time_limit_min: float | None,
+                 train_fn: Callable[[], object]) -> int:
+    """The end of a training script, on every rank: rank 0 makes the run folder (and its config.yaml on a fresh
+    run) and names it; the stop request (SIGTERM, Ctrl-C, time limit) is installed; `train_fn()` runs. Returns
+    the exit code: 0, 130 after an interruption (rank 0; the other ranks ended cleanly), 2 after a config or
+    checkpoint error (printed as one line)."""
+    import sys
+
+    import yaml
+
+    if ctx.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+        print(f"run dir: {run_dir}" + (f" ({ctx.world_size} processes, {ctx.backend})" if ctx.enabled else ""))
+    distributed.STOP.install(ctx, None if time_limit_min is None else 60.0 * time_limit_min)
+    try:
+        train_fn()
+    except KeyboardInterrupt:   # torchrun's exit code: rank 0 reports the interruption
+        return 130 if ctx.is_main else 0
+    except (ConfigError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        distributed.close()
+    return 0
 
 
 def check_resume(run_dir: Path, env_cfg) -> None:
