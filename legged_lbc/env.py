@@ -24,6 +24,7 @@ from legged_lbc.actuators.stage import ActuatorStage
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.mdp.actions import ActionStage
 from legged_lbc.mdp.commands import CommandSampler, tracking_errors
+from legged_lbc.mdp.env_random import STREAM_ENV, STREAM_LATENCY, STREAM_RANDOMIZATION, EnvRandom
 from legged_lbc.mdp.history import ObservationHistory
 from legged_lbc.mdp.latency import ActionDelay, ObservationDelay
 from legged_lbc.mdp.observation_terms import ObservationLayout
@@ -44,9 +45,10 @@ class LeggedEnv(VecEnv):
     def __init__(self, cfg: EnvConfig, device: str = "cpu") -> None:
         self.cfg, self.device = cfg, device
         self.num_envs = n = cfg.num_envs
-        self.rng = np.random.default_rng(cfg.seed)
+        self.rng = EnvRandom(cfg.seed, STREAM_ENV, n)
+        """Initial states, commands and FTG phases, keyed by global env index (mdp/env_random.py)."""
         self.terrain_stage = make_terrain_stage(
-            cfg.terrain, n, np.random.default_rng([cfg.seed, 2]),
+            cfg.terrain, n, cfg.seed,
             load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
             cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt,
             nominal_friction=cfg.terrain_nominal_friction)
@@ -62,13 +64,13 @@ class LeggedEnv(VecEnv):
         self.dt = cfg.policy_dt
         self.max_episode_length = int(round(cfg.episode_length_s / self.dt))
         self.terrain = self.terrain_stage.query
-        self.randomizer = Randomizer(cfg.randomization, n, np.random.default_rng([cfg.seed, 1]),
+        self.randomizer = Randomizer(cfg.randomization, n, EnvRandom(cfg.seed, STREAM_RANDOMIZATION, n),
                                      self.robot.model, self.robot.cfg.base_body, cfg.sim.foot_friction,
                                      per_env_friction=self.terrain_stage.heightfield)
         self.actions_stage = ActionStage.from_robot(cfg.actions, self.robot, n, self.dt)
         self.num_actions = self.actions_stage.num_actions
         self.actuator.attach(self.sim)
-        lat, lat_rng = cfg.latency, np.random.default_rng([cfg.seed, 3])
+        lat, lat_rng = cfg.latency, EnvRandom(cfg.seed, STREAM_LATENCY, n)
         lat.validate()
         self.action_delay = (ActionDelay(lat.action_steps, n, self.robot.num_joints, cfg.decimation, lat_rng)
                              if lat.action_steps != [0, 0] else None)
@@ -185,7 +187,7 @@ class LeggedEnv(VecEnv):
             state = dataclasses.replace(state, q=self._measured_q())
         noise = None
         if self._noise_amp is not None:
-            noise = self.randomizer.rng.uniform(-1.0, 1.0, (self.num_envs, self._noise_amp.size)) * self._noise_amp
+            noise = self.randomizer.rng.uniform(None, -1.0, 1.0, (self._noise_amp.size,)) * self._noise_amp
         obs = self.obs_builder.compute(
             state, self.commands.commands, self.actions_stage.ftg.phase_features(),
             self.actions_stage.ftg.frequencies(), self.actions, self.foot_scan, self.foot_normals,
@@ -224,10 +226,10 @@ class LeggedEnv(VecEnv):
         if self.actuator.strength is not None:
             self.actuator.set_strength(env_ids, self.randomizer.motor_scale[env_ids])
         qpos = np.tile(m.qpos0, (n, 1))
-        q = r.default_joint_pos + self.rng.uniform(-init.joint_pos_noise, init.joint_pos_noise, (n, r.num_joints))
+        q = r.default_joint_pos + self.rng.uniform(env_ids, -init.joint_pos_noise, init.joint_pos_noise, (r.num_joints,))
         q = np.clip(q, r.joint_range[:, 0], r.joint_range[:, 1])
         qpos[:, r.qpos_idx] = q
-        yaw = self.rng.uniform(-np.pi, np.pi, n) if init.random_yaw else np.zeros(n)
+        yaw = self.rng.uniform(env_ids, -np.pi, np.pi) if init.random_yaw else np.zeros(n)
         qpos[:, 3:7] = yaw_quat(yaw)
         feet_b = self.actions_stage.kin.forward(q)
         qpos[:, 2] = -feet_b[:, :, 2].min(axis=1) + r.foot_clearance + init.drop_height
@@ -237,8 +239,8 @@ class LeggedEnv(VecEnv):
         qpos[spawn.directional, 3:7] = yaw_quat(spawn.yaw[spawn.directional])
         self.commands.heading[np.asarray(env_ids)[spawn.directional]] = spawn.yaw[spawn.directional]
         qvel = np.zeros((n, m.nv))
-        qvel[:, :3] = self.rng.uniform(-init.base_lin_vel_noise, init.base_lin_vel_noise, (n, 3))
-        qvel[:, 3:6] = self.rng.uniform(-init.base_ang_vel_noise, init.base_ang_vel_noise, (n, 3))
+        qvel[:, :3] = self.rng.uniform(env_ids, -init.base_lin_vel_noise, init.base_lin_vel_noise, (3,))
+        qvel[:, 3:6] = self.rng.uniform(env_ids, -init.base_ang_vel_noise, init.base_ang_vel_noise, (3,))
         self.sim.set_state(env_ids, qpos, qvel)
         if self.action_delay is not None:
             self.action_delay.reset(env_ids, q)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from legged_lbc.mdp.env_random import STREAM_ENV, EnvRandom
 from legged_lbc.mdp.ftg import FootTrajectoryGenerator, FTGConfig, foot_height, foot_targets_base
 
 DT = 0.02
@@ -45,7 +46,7 @@ def test_reset_trot_and_random():
     assert np.allclose(ftg.phase, [0, np.pi, np.pi, 0])
     ftg = FootTrajectoryGenerator(4, FTGConfig(), DT)
     before = ftg.phase.copy()
-    ftg.reset(np.array([1, 3]), np.random.default_rng(5))
+    ftg.reset(np.array([1, 3]), EnvRandom(5, STREAM_ENV, ftg.num_envs))
     assert np.allclose(ftg.phase[[0, 2]], before[[0, 2]]) and not np.allclose(ftg.phase[[1, 3]], before[[1, 3]])
     assert np.all((ftg.phase >= 0) & (ftg.phase < 2 * np.pi))
     feats = ftg.phase_features()

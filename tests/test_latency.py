@@ -11,6 +11,7 @@ import torch
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
+from legged_lbc.mdp.env_random import STREAM_LATENCY, EnvRandom
 from legged_lbc.mdp.latency import ActionDelay, LatencyConfig, fixed_latency
 
 DEC = 4
@@ -113,7 +114,7 @@ def test_off_builds_no_delay_stage_and_on_is_not_the_same_rollout():
 
 
 def test_action_delay_rule_inside_one_policy_step():
-    delay = ActionDelay([2, 2], 1, 1, DEC, np.random.default_rng(0))
+    delay = ActionDelay([2, 2], 1, 1, DEC, EnvRandom(0, STREAM_LATENCY, 1))
     delay.reset(np.array([0]), np.zeros((1, 1)))
     out = delay.per_substep(np.ones((1, 1)))
     np.testing.assert_array_equal(out[0, :, 0], [0, 0, 1, 1])

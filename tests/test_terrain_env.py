@@ -13,6 +13,7 @@ from legged_lbc import REPO_ROOT
 from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
+from legged_lbc.mdp.env_random import STREAM_ENV, EnvRandom
 from legged_lbc.mdp.observation_terms import SCAN_POINTS, SCAN_RADIUS, ObservationLayout
 from legged_lbc.mdp.randomization import RandomizationConfig
 from legged_lbc.terrain.queries import scan_offsets
@@ -265,7 +266,7 @@ def test_stairs_traversability_can_ask_for_half_the_commanded_speed(directional_
     """Hills and stairs envs walking at 0.25 m/s under a 0.6 m/s command: Lee et al.'s 0.2 m/s threshold (docs/design.md §4.2) counts both
     as traversing; `directional_velocity_threshold: 1.0` asks stairs for half the commanded speed (0.3 m/s)."""
     cfg = CurriculumConfig(velocity_window_s=0.02, directional_velocity_threshold=directional_threshold)
-    stage = TerrainStage("curriculum:hills,stairs", 2, np.random.default_rng(0), cfg, edge_margin=0.5)
+    stage = TerrainStage("curriculum:hills,stairs", 2, 0, cfg, edge_margin=0.5)
     vel, cmd = np.array([[0.25, 0.0, 0.0]] * 2), np.array([[0.6, 0.0, 0.0]] * 2)
     for _ in range(20):
         stage.track(vel, cmd, yaw=np.zeros(2))
@@ -280,7 +281,7 @@ def test_stairs_commands_hold_the_tile_heading():
     from legged_lbc.mdp.commands import CommandSampler
     from legged_lbc.env_config import CommandConfig
 
-    cs = CommandSampler(CommandConfig(), 4, 0.02, np.random.default_rng(0))
+    cs = CommandSampler(CommandConfig(), 4, 0.02, EnvRandom(0, STREAM_ENV, 4))
     cs.steers = np.array([True, True, True, False])
     cs.commands[:] = cs.drawn[:] = [[0.6, 0.0, 0.0], [0.6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.6, 0.0, 0.3]]
     cs.heading[:] = [0.4, np.pi - 0.1, 0.4, 0.4]
@@ -311,7 +312,7 @@ def test_heading_commands_steer_a_share_of_the_omnidirectional_envs():
     from legged_lbc.env_config import CommandConfig
 
     n = 4000
-    cs = CommandSampler(CommandConfig(heading_prob=0.3, zero_prob=0.0), n, 0.02, np.random.default_rng(0))
+    cs = CommandSampler(CommandConfig(heading_prob=0.3, zero_prob=0.0), n, 0.02, EnvRandom(0, STREAM_ENV, n))
     cs.forward_only = np.arange(n) % 4 == 0
     cs.resample(np.arange(n))
     free = ~cs.forward_only

@@ -174,7 +174,7 @@ def test_plot_curriculum_uses_the_runs_specs(tmp_path):
     from plot_curriculum import main as plot_main
 
     terrain = "curriculum:hills:frequency=0.6,hills"
-    stage = TerrainStage(terrain, 2, np.random.default_rng(0), CurriculumConfig(), edge_margin=0.5)
+    stage = TerrainStage(terrain, 2, 0, CurriculumConfig(), edge_margin=0.5)
     torch.save({"actor_state_dict": {}, "infos": {"config": {"env": {"terrain": terrain}},
                                                   "curriculum": json.dumps(stage.state_dict())}}, tmp_path / "c.pt")
     assert plot_main(["--checkpoint", str(tmp_path / "c.pt"), "--out-dir", str(tmp_path)]) == 0

@@ -26,6 +26,7 @@ import onnxruntime as ort
 from legged_lbc.deploy.contract import (METADATA_KEY, OUTPUTS, STUDENT, STUDENT_INPUTS, TEACHER, TEACHER_INPUTS,
                                         ContractError, PolicyMetadata, parse_metadata)
 from legged_lbc.mdp.actions import ActionStage
+from legged_lbc.mdp.env_random import STREAM_ENV, EnvRandom
 from legged_lbc.mdp.history import PADDING_RULE, ObservationHistory
 from legged_lbc.mdp.observation_terms import ObservationLayout, privileged_terms
 from legged_lbc.mdp.observations import ObservationBuilder
@@ -137,7 +138,7 @@ class PolicyRunner:
             raise ContractError(f"{meta.source}: action type '{meta['actions']['type']}' has {self.num_actions} "
                                 f"actions, the metadata says {meta['num_actions']}")
         self.history = ObservationHistory(b, meta.window, self.frame_dim)
-        self.rng = np.random.default_rng(seed)
+        self.rng = EnvRandom(seed, STREAM_ENV, b, offset=0)
         self._unmeasured = {
             "foot_scan": np.zeros((b, sum(t.size for t in layout.groups["privileged"] if t.name == "foot_scan"))),
             "foot_normals": np.zeros((b, 3 * num_feet)), "friction": np.zeros((b, num_feet)),

@@ -52,6 +52,7 @@ from legged_lbc.eval.evaluation import COMMAND_PERIOD_S, EVAL_RANGES, PUSH_DURAT
 from legged_lbc.eval.sim2sim_model import ForeignRobot, load_foreign_robot, matrix_to_quat, quat_multiply
 from legged_lbc.eval.sim2sim_spec import Sim2SimError, build_foreign_spec, show_collision_geoms
 from legged_lbc.mdp.commands import CommandSampler
+from legged_lbc.mdp.env_random import STREAM_ENV, EnvRandom
 from legged_lbc.mdp.observation_terms import ObservationLayout, privileged_terms
 from legged_lbc.mdp.observations import ObservationBuilder
 from legged_lbc.mdp.randomization import RandomizationConfig
@@ -91,8 +92,8 @@ class Sim2SimEnv:
         self.runner = PolicyRunner(policy, num_robots=n, seed=seed)
         meta = self.meta = self.runner.meta
         self.dt = float(meta["policy_dt"])
-        self.rng = np.random.default_rng(seed)
-        self.terrain_stage = make_terrain_stage(terrain, n, np.random.default_rng([seed, 2]), load_curriculum_config(),
+        self.rng = EnvRandom(seed, STREAM_ENV, n, offset=0)
+        self.terrain_stage = make_terrain_stage(terrain, n, seed, load_curriculum_config(),
                                                 edge_margin, evaluation=True, policy_dt=self.dt, nominal_friction=True)
         self.ours = isinstance(mjcf, str) and mjcf == OURS
         self._source, self._timestep = mjcf, timestep
@@ -145,15 +146,15 @@ class Sim2SimEnv:
             for i, mu in zip(ids, spawn.friction):
                 self.sim.models[i].geom_priority[r.foot_geoms] = 1
                 self.sim.models[i].geom_friction[r.foot_geoms, 0] = mu
-        q = r.default_joint_pos + self.rng.uniform(-init.joint_pos_noise, init.joint_pos_noise, (k, r.num_joints))
+        q = r.default_joint_pos + self.rng.uniform(ids, -init.joint_pos_noise, init.joint_pos_noise, (r.num_joints,))
         q = np.clip(q, r.joint_range[:, 0], r.joint_range[:, 1])
-        yaw = self.rng.uniform(-np.pi, np.pi, k)
+        yaw = self.rng.uniform(ids, -np.pi, np.pi)
         yaw[spawn.directional] = spawn.yaw[spawn.directional]
         self.commands.heading[ids[spawn.directional]] = spawn.yaw[spawn.directional]
         qpos = r.standing_qpos(yaw, q, init.drop_height, spawn.z, spawn.xy)
         qvel = np.zeros((k, r.model.nv))
-        lin = self.rng.uniform(-init.base_lin_vel_noise, init.base_lin_vel_noise, (k, 3))
-        ang = self.rng.uniform(-init.base_ang_vel_noise, init.base_ang_vel_noise, (k, 3))
+        lin = self.rng.uniform(ids, -init.base_lin_vel_noise, init.base_lin_vel_noise, (3,))
+        ang = self.rng.uniform(ids, -init.base_ang_vel_noise, init.base_ang_vel_noise, (3,))
         qvel[:, r.base_qvel:r.base_qvel + 3] = lin
         qvel[:, r.base_qvel + 3:r.base_qvel + 6] = ang @ r.rot     # our base frame → theirs (Rᵀ ω)
         self.sim.set_state(ids, qpos, qvel)

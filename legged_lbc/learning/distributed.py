@@ -6,7 +6,8 @@ adaptive learning rate and all-reduces the normalizers' statistics. This module 
 
 - the process group on CPU (gloo) as well as GPU (NCCL, the learner on `cuda:{local_rank}`, the simulation
   on the CPU): `setup`, used by the runners' `_configure_multi_gpu`;
-- per-rank seeds (`rank_seed`) and each rank's share of the cores (`DistContext.threads`);
+- per-rank torch seeds (`rank_seed`; env draws are keyed by global env index, `mdp/env_random.py`) and each
+  rank's share of the cores (`DistContext.threads`);
 - one terrain curriculum: every rank's trajectory records go to rank 0, which updates the particle filters
   and broadcasts them (`end_iteration`);
 - an agreed stop: SIGTERM, Ctrl-C or a time limit on any rank stops all ranks at the same iteration
@@ -131,8 +132,9 @@ def main_rank() -> bool:
 
 
 def rank_seed(seed: int, rank: int) -> int:
-    """The seed of a rank's envs and torch: rank 0 keeps `seed` (its streams are a single-process run's with the
-    same per-rank env count), rank r > 0 gets an independent one from numpy's SeedSequence((seed, r))."""
+    """The seed of a rank's torch draws (action sampling, minibatch order): rank 0 keeps `seed`, rank r > 0 gets an
+    independent one from numpy's SeedSequence((seed, r)). Env-side draws are keyed by global env index instead
+    (`mdp/env_random.py`)."""
     if rank == 0:
         return seed
     return int(np.random.SeedSequence([seed, rank]).generate_state(1, dtype=np.uint32)[0] >> 1)

@@ -23,6 +23,7 @@ import numpy as np
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
+from legged_lbc.mdp.env_random import STREAM_ESTIMATE, EnvRandom
 
 ROBOT_REWARDS = ("lin_vel_tracking", "ang_vel_tracking", "lin_vel_z", "ang_vel_xy", "orientation", "torques",
                  "joint_vel", "action_rate", "action_smoothness", "stand_still", "termination")
@@ -86,7 +87,7 @@ class EstimateRewardEnv(LeggedEnv):
 
     def __init__(self, cfg: EnvConfig) -> None:
         check_robot_rewards(cfg.rewards.weights)
-        self._estimate_rng = np.random.default_rng([cfg.seed, 24])
+        self._estimate_rng = EnvRandom(cfg.seed, STREAM_ESTIMATE, cfg.num_envs)
         super().__init__(cfg)
         noise = cfg.randomization.observation_noise
         self._estimate_noise = {}
@@ -96,7 +97,7 @@ class EstimateRewardEnv(LeggedEnv):
 
     def _reward_context(self, terminated: np.ndarray):
         ctx = super()._reward_context(terminated)
-        est = {f: getattr(self.sensed, f) + self._estimate_rng.uniform(-1.0, 1.0, (self.num_envs, a.size)) * a
+        est = {f: getattr(self.sensed, f) + self._estimate_rng.uniform(None, -1.0, 1.0, (a.size,)) * a
                for f, a in self._estimate_noise.items()}
         return dataclasses.replace(ctx, state=dataclasses.replace(self.sensed, **est))
 

@@ -18,7 +18,7 @@ from legged_lbc.learning.symmetry import SymmetryAugmentation, check_mode
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.mdp.terrain_stage import global_env_offset
+from legged_lbc.mdp.env_random import global_env_offset
 
 
 @dataclass
@@ -174,8 +174,9 @@ class TeacherRunner(CheckpointedRunner, OnPolicyRunner):
 
 
 def make_env(cfg: TrainConfig) -> LeggedEnv:
-    """The training environment, seeded from the train config; under torchrun this rank's share: its own seed
-    (`distributed.rank_seed`), terrain types by global env index, the rank's threads (unless env.num_threads is set)."""
+    """The training environment, seeded from the train config; under torchrun this rank's share: envs
+    `rank × N .. (rank + 1) × N - 1` of one process's K × N (random streams and terrain types keyed by the global
+    env index, mdp/env_random.py), the rank's threads (unless env.num_threads is set)."""
     cfg.env.seed = cfg.seed
     return make_rank_env(cfg.env, cfg.seed)
 
@@ -184,7 +185,7 @@ def make_rank_env(env_cfg: EnvConfig, seed: int, env_class: type[LeggedEnv] = Le
     """This rank's envs of `env_cfg` (see `make_env`; in a single process the config's own env), of `env_class`
     (a `LeggedEnv` subclass, e.g. the target world's rewards)."""
     ctx = distributed.context()
-    rank_cfg = replace(env_cfg, seed=distributed.rank_seed(seed, ctx.rank), num_threads=env_cfg.num_threads or ctx.threads)
+    rank_cfg = replace(env_cfg, seed=seed, num_threads=env_cfg.num_threads or ctx.threads)
     with global_env_offset(ctx.rank * env_cfg.num_envs):
         return env_class(rank_cfg)
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from typing import TYPE_CHECKING
 
+from legged_lbc.mdp.env_random import EnvRandom
 from legged_lbc.mdp.ftg import FootTrajectoryGenerator, foot_targets_base, stride_offset
 from legged_lbc.sim.kinematics import LegKinematics
 from legged_lbc.sim.legs import FTG_ACTIONS_PER_LEG, LEGS, NUM_JOINTS
@@ -42,7 +43,7 @@ class ActionStage:
         """Actions clipped to ±`clip`: what `joint_targets` takes, and what the observations show as last action."""
         return np.clip(actions, -self.cfg.clip, self.cfg.clip)
 
-    def reset(self, env_ids: np.ndarray, rng: np.random.Generator) -> None:
+    def reset(self, env_ids: np.ndarray, rng: EnvRandom) -> None:
         self.ftg.reset(env_ids, rng)
         self.foot_targets[env_ids] = self.nominal_foot
 

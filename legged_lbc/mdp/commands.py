@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from legged_lbc.env_config import CommandConfig
+from legged_lbc.mdp.env_random import EnvRandom
 
 
 class CommandSampler:
     """Holds `commands` (N, 3) and resamples each env's command when its timer runs out."""
 
-    def __init__(self, cfg: CommandConfig, num_envs: int, dt: float, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: CommandConfig, num_envs: int, dt: float, rng: EnvRandom) -> None:
         self.cfg, self.dt, self.rng = cfg, dt, rng
         self.commands = np.zeros((num_envs, 3))
         """(N, 3) what the policy is told: `drawn`, with ωz of the `steers` envs steering to `heading`."""
@@ -34,19 +35,19 @@ class CommandSampler:
         if n == 0:
             return
         lo, hi = self.cfg.resample_time_s
-        self.time_left[env_ids] = self.rng.uniform(lo, hi, n)
+        self.time_left[env_ids] = self.rng.uniform(env_ids, lo, hi)
         forward = np.zeros(n, dtype=bool) if self.forward_only is None else self.forward_only[env_ids]
         if self.fixed is not None:
             self.commands[env_ids] = self.drawn[env_ids] = self.fixed
             self.steers[env_ids] |= forward
             return
         ranges = np.array([self.cfg.lin_vel_x, self.cfg.lin_vel_y, self.cfg.ang_vel_z])
-        cmd = self.rng.uniform(ranges[:, 0], ranges[:, 1], (n, 3))
-        cmd[self.rng.random(n) < self.cfg.zero_prob] = 0.0
+        cmd = self.rng.uniform(env_ids, ranges[:, 0], ranges[:, 1], (3,))
+        cmd[self.rng.random(env_ids) < self.cfg.zero_prob] = 0.0
         cmd[forward, 0] = np.abs(cmd[forward, 0])
         cmd[forward, 2] = 0.0
-        to_heading = ~forward & (self.rng.random(n) < self.cfg.heading_prob)
-        self.heading[env_ids[to_heading]] = self.rng.uniform(-np.pi, np.pi, int(to_heading.sum()))
+        to_heading = ~forward & (self.rng.random(env_ids) < self.cfg.heading_prob)
+        self.heading[env_ids[to_heading]] = self.rng.uniform(env_ids[to_heading], -np.pi, np.pi)
         self.steers[env_ids] = forward | to_heading
         self.commands[env_ids] = self.drawn[env_ids] = cmd
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legged_lbc.mdp.env_random import STREAM_ENV, EnvRandom
 from legged_lbc.sim.math3d import quat_to_matrix, yaw_of
 
 TWO_PI = 2.0 * np.pi
@@ -82,7 +83,7 @@ class FootTrajectoryGenerator:
     """Batched FTG state for `num_envs` robots × 4 legs (canonical order LF, RF, LH, RH)."""
 
     def __init__(self, num_envs: int, cfg: FTGConfig, dt: float) -> None:
-        """`dt` is the policy step [s]. Phases start as `reset` would with a seed-0 generator."""
+        """`dt` is the policy step [s]. Phases start as `reset` would with a seed-0 stream."""
         self.num_envs, self.cfg, self.dt = num_envs, cfg, float(dt)
         self.phase = np.zeros((num_envs, 4))
         """(N, 4) leg phases in [0, 2π)."""
@@ -91,13 +92,13 @@ class FootTrajectoryGenerator:
         self.zero_cmd_time = np.zeros(num_envs)
         """(N,) how long [s] the command has been zero."""
         self._freq = np.broadcast_to(self.base_freq[:, None], (num_envs, 4)).copy()
-        self.reset(np.arange(num_envs), np.random.default_rng(0))
+        self.reset(np.arange(num_envs), EnvRandom(0, STREAM_ENV, num_envs, offset=0))
 
-    def reset(self, env_ids: np.ndarray, rng: np.random.Generator) -> None:
+    def reset(self, env_ids: np.ndarray, rng: EnvRandom) -> None:
         """Re-initialise the phases (random or trot, per cfg) and the stand state of `env_ids`."""
         env_ids = np.asarray(env_ids, dtype=np.int64)
         if self.cfg.initial_phase == "random":
-            self.phase[env_ids] = rng.uniform(0.0, TWO_PI, (len(env_ids), 4))
+            self.phase[env_ids] = rng.uniform(env_ids, 0.0, TWO_PI, (4,))
         else:
             self.phase[env_ids] = TROT_PHASES
         self.base_freq[env_ids] = self.cfg.base_frequency

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from legged_lbc.config import ConfigError
+from legged_lbc.mdp.env_random import EnvRandom
 
 
 @dataclass
@@ -65,16 +66,16 @@ def fixed_latency(total_ms: float, timestep: float) -> LatencyConfig:
     return LatencyConfig(action_steps=[steps - obs, steps - obs], observation_steps=[obs, obs])
 
 
-def _draw(lo_hi: list[int], ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def _draw(lo_hi: list[int], ids: np.ndarray, rng: EnvRandom) -> np.ndarray:
     lo, hi = lo_hi
-    return np.full(len(ids), lo) if lo == hi else rng.integers(lo, hi + 1, len(ids))
+    return np.full(len(ids), lo) if lo == hi else rng.integers(ids, lo, hi + 1)
 
 
 class ActionDelay:
     """The last policy steps' joint targets per env, and the per-physics-step targets a delay makes of them."""
 
     def __init__(self, steps: list[int], num_envs: int, num_joints: int, decimation: int,
-                 rng: np.random.Generator) -> None:
+                 rng: EnvRandom) -> None:
         self.range, self.decimation, self.rng = steps, decimation, rng
         self.lags = int(np.ceil(steps[1] / decimation))
         self.queue = np.zeros((num_envs, self.lags + 1, num_joints))
@@ -98,7 +99,7 @@ class ActionDelay:
 class ObservationDelay:
     """The last physics steps' qpos/qvel per env; `delayed` gives each env's state its delay ago."""
 
-    def __init__(self, steps: list[int], num_envs: int, nq: int, nv: int, rng: np.random.Generator) -> None:
+    def __init__(self, steps: list[int], num_envs: int, nq: int, nv: int, rng: EnvRandom) -> None:
         self.range, self.rng = steps, rng
         depth = steps[1] + 1
         self.qpos = np.zeros((num_envs, depth, nq))

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from legged_lbc.config import ConfigError
+from legged_lbc.mdp.env_random import EnvRandom
 from legged_lbc.mdp.observation_terms import DEFAULT_NOISE
 from legged_lbc.sim.legs import LEGS, NUM_JOINTS
 
@@ -161,7 +162,7 @@ class Randomizer:
     """Draws the per-episode parameters at reset and runs the push schedule; holds `friction` (N, 4),
     `external_force` (N, 3), `motor_scale` (N, 12) or None, `q_offset` (N, 12) or None."""
 
-    def __init__(self, cfg: RandomizationConfig, num_envs: int, rng: np.random.Generator, model: mujoco.MjModel,
+    def __init__(self, cfg: RandomizationConfig, num_envs: int, rng: EnvRandom, model: mujoco.MjModel,
                  base_body: str, default_friction: float, per_env_friction: bool) -> None:
         """`per_env_friction`: the env's models are separate and the foot geoms' friction is written per
         episode (set when friction is randomized or a heightfield terrain supplies it)."""
@@ -211,16 +212,16 @@ class Randomizer:
         n, c = len(env_ids), self.cfg
         if c.friction.enabled:
             cols = 4 if c.friction.per_foot else 1
-            mu = np.maximum(self.rng.normal(c.friction.mean, c.friction.std, (n, cols)), c.friction.min)
+            mu = np.maximum(self.rng.normal(env_ids, c.friction.mean, c.friction.std, (cols,)), c.friction.min)
             self.friction[env_ids] = np.broadcast_to(mu, (n, 4))
         elif terrain_friction is not None:
             self.friction[env_ids] = np.asarray(terrain_friction)[:, None]
         if self.motor_scale is not None:
-            self.motor_scale[env_ids] = self.rng.uniform(*c.motor_strength, (n, NUM_JOINTS))
+            self.motor_scale[env_ids] = self.rng.uniform(env_ids, *c.motor_strength, (NUM_JOINTS,))
         if self.q_offset is not None:
-            self.q_offset[env_ids] = self.rng.uniform(-c.joint_pos_offset_rad, c.joint_pos_offset_rad, (n, NUM_JOINTS))
-        mass = self.nominal_mass + self.rng.uniform(*c.added_mass_kg, n) if self._mass_on else None
-        com = self.nominal_ipos + self.rng.uniform(*c.com_offset_m, (n, 3)) if self._mass_on else None
+            self.q_offset[env_ids] = self.rng.uniform(env_ids, -c.joint_pos_offset_rad, c.joint_pos_offset_rad, (NUM_JOINTS,))
+        mass = self.nominal_mass + self.rng.uniform(env_ids, *c.added_mass_kg) if self._mass_on else None
+        com = self.nominal_ipos + self.rng.uniform(env_ids, *c.com_offset_m, (3,)) if self._mass_on else None
         self._draw_contacts_and_joints(env_ids)   # after the draws above: with these options off, nothing changes
         for k, i in enumerate(env_ids):  # per-env model writes (resets only)
             m = models[i]
@@ -240,23 +241,23 @@ class Randomizer:
         self.external_force[env_ids] = 0.0   # mj_resetData clears xfrc_applied
         self._push_left[env_ids] = 0.0
         if c.push.enabled:
-            self._next_push[env_ids] = self.rng.uniform(*c.push.interval_s, n)
+            self._next_push[env_ids] = self.rng.uniform(env_ids, *c.push.interval_s)
 
     def _draw_contacts_and_joints(self, env_ids: np.ndarray) -> None:
         """This episode's foot contact parameters and joint damping / frictionloss for `env_ids` (only those on)."""
-        n, fc, c = len(env_ids), self.cfg.foot_contact, self.cfg
+        fc, c = self.cfg.foot_contact, self.cfg
         if self.foot_solref is not None:
-            self.foot_solref[env_ids, :, 0] = self.rng.uniform(*fc.timeconst_s, (n, 4))
+            self.foot_solref[env_ids, :, 0] = self.rng.uniform(env_ids, *fc.timeconst_s, (4,))
         if self.foot_solimp is not None:
-            self.foot_solimp[env_ids, :, 2] = self.rng.uniform(*fc.solimp_width_m, (n, 4))
+            self.foot_solimp[env_ids, :, 2] = self.rng.uniform(env_ids, *fc.solimp_width_m, (4,))
         if fc.torsional_friction_m is not None:
-            self.foot_spin_roll[env_ids, :, 0] = self.rng.uniform(*fc.torsional_friction_m, (n, 4))
+            self.foot_spin_roll[env_ids, :, 0] = self.rng.uniform(env_ids, *fc.torsional_friction_m, (4,))
         if fc.rolling_friction_m is not None:
-            self.foot_spin_roll[env_ids, :, 1] = self.rng.uniform(*fc.rolling_friction_m, (n, 4))
+            self.foot_spin_roll[env_ids, :, 1] = self.rng.uniform(env_ids, *fc.rolling_friction_m, (4,))
         if self.joint_damping is not None:
-            self.joint_damping[env_ids] = self.rng.uniform(*c.joint_damping, (n, len(self.dof_ids)))
+            self.joint_damping[env_ids] = self.rng.uniform(env_ids, *c.joint_damping, (len(self.dof_ids),))
         if self.joint_frictionloss is not None:
-            self.joint_frictionloss[env_ids] = self.rng.uniform(*c.joint_frictionloss, (n, len(self.dof_ids)))
+            self.joint_frictionloss[env_ids] = self.rng.uniform(env_ids, *c.joint_frictionloss, (len(self.dof_ids),))
 
     def _write_contact(self, m: mujoco.MjModel, i: int) -> None:
         """Env i's foot contact parameters into its model; with priority 1 the foot's own parameters decide, so
@@ -285,13 +286,12 @@ class Randomizer:
         if not (stop.any() or start.any()):
             return
         self.external_force[stop] = 0.0
-        self._next_push[stop] = self.rng.uniform(*p.interval_s, int(stop.sum()))
+        self._next_push[stop] = self.rng.uniform(stop, *p.interval_s)
         k = int(start.sum())
         if k:
-            ang = self.rng.uniform(-np.pi, np.pi, k)
-            mag = self.rng.uniform(*p.force_n, k)
+            ang, mag = self.rng.uniform(start, [-np.pi, p.force_n[0]], [np.pi, p.force_n[1]], (2,)).T
             self.external_force[start] = np.stack([mag * np.cos(ang), mag * np.sin(ang), np.zeros(k)], axis=1)
-            self._push_left[start] = self.rng.uniform(*p.duration_s, k)
+            self._push_left[start] = self.rng.uniform(start, *p.duration_s)
             self._next_push[start] = np.inf
         sim.set_body_force(self.base_id, self.external_force)
 

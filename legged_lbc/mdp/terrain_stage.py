@@ -13,15 +13,15 @@ the envs of a type (half the stairs episodes up, half down). `flat` is a plane i
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from legged_lbc.config import ConfigError
+from legged_lbc.mdp.env_random import STREAM_TERRAIN, EnvRandom, current_env_offset
 from legged_lbc.terrain import (CurriculumConfig, Heightfield, ParticleFilterCurriculum, TerrainSpec, add_heightfield,
                                 height_at, update_heightfield)
 from legged_lbc.terrain.generators import GENERATORS
@@ -30,18 +30,6 @@ from legged_lbc.sim.robot import Robot, SimConfig, build_spec, load_robot, load_
 
 ALIASES = {"rough": "curriculum:hills,steps,stairs"}
 
-_ENV_OFFSET = [0]
-
-
-@contextmanager
-def global_env_offset(offset: int) -> Iterator[None]:
-    """Envs built inside get terrain types by their global index `offset + i` (a rank's envs in data-parallel
-    training, `learning/distributed.py`): K ranks of N envs assign types as one process with K × N envs."""
-    previous, _ENV_OFFSET[0] = _ENV_OFFSET[0], int(offset)
-    try:
-        yield
-    finally:
-        _ENV_OFFSET[0] = previous
 DIRECTIONAL_TYPES = ("stairs",)
 """Types whose features run along the tile's forward direction: the robot spawns facing it and its
 commands walk forward (vx >= 0, no turning)."""
@@ -139,19 +127,21 @@ class TerrainStage:
     heightfield = True
     """Each env's MjModel holds its own heightfield tile."""
 
-    def __init__(self, text: str, num_envs: int, rng: np.random.Generator, curriculum_cfg: CurriculumConfig,
+    def __init__(self, text: str, num_envs: int, seed: int, curriculum_cfg: CurriculumConfig,
                  edge_margin: float, evaluation: bool = False, policy_dt: float = 0.02,
                  nominal_friction: bool = False) -> None:
         self.specs, self.use_curriculum = parse_terrain(text)
-        self.n, self.rng, self.edge_margin, self.evaluation = num_envs, rng, edge_margin, evaluation
+        self.n, self.edge_margin, self.evaluation = num_envs, edge_margin, evaluation
+        self.rng = EnvRandom(seed, STREAM_TERRAIN, num_envs)
+        """Tile seeds and categorical parameters, keyed by global env index (mdp/env_random.py)."""
         self.nominal_friction = nominal_friction
         k = len(self.specs)
-        global_index = _ENV_OFFSET[0] + np.arange(num_envs)   # see global_env_offset
+        global_index = current_env_offset() + np.arange(num_envs)   # K ranks of N envs: one process's K × N
         self.type_of_env = global_index % k
         self.rank_in_type = global_index // k
         self.names = filter_names(self.specs)
-        self.filters = ([ParticleFilterCurriculum(s, curriculum_cfg, np.random.default_rng(rng.integers(2**63)))
-                         for s in self.specs] if self.use_curriculum else [])
+        self.filters = ([ParticleFilterCurriculum(s, curriculum_cfg, np.random.default_rng([seed, STREAM_TERRAIN, i]))
+                         for i, s in enumerate(self.specs)] if self.use_curriculum else [])
         self.velocity_alpha = min(1.0, policy_dt / max(curriculum_cfg.velocity_window_s, 1e-9))
         self.warmup_steps = int(round(curriculum_cfg.velocity_window_s / policy_dt))
         probes = [s.generate(np.random.default_rng(0)) for s in self.specs]
@@ -200,7 +190,8 @@ class TerrainStage:
         self.hfield_id = model.hfield(HFIELD).id
 
     # ------------------------------------------------------------------ resets
-    def _params(self, i: int) -> tuple[int, dict[str, Any]]:
+    def _params(self, i: int, u: float) -> tuple[int, dict[str, Any]]:
+        """Env i's particle and tile parameters; `u` in [0, 1) picks an unfixed categorical parameter."""
         t = int(self.type_of_env[i])
         spec = self.specs[t]
         if self.use_curriculum:
@@ -209,7 +200,7 @@ class TerrainStage:
             handle, params = -1, spec.params()
         for name, p in spec.type.params.items():   # unfixed categorical parameters
             if not p.numeric and name not in spec.fixed:
-                j = int(self.rank_in_type[i]) if self.evaluation else int(self.rng.integers(len(p.choices)))
+                j = int(self.rank_in_type[i]) if self.evaluation else int(u * len(p.choices))
                 params[name] = p.choices[j % len(p.choices)]
         return handle, params
 
@@ -230,10 +221,11 @@ class TerrainStage:
         """New tiles (fresh seeds) for `env_ids`, written into their models and the query arrays."""
         n = len(env_ids)
         out = Spawn(np.zeros((n, 2)), np.zeros(n), np.zeros(n), self.directional[env_ids], np.zeros(n))
+        choice, seeds = self.rng.random(env_ids), self.rng.seeds(env_ids)
         for k, i in enumerate(env_ids):  # per-env tile generation and model writes (resets only)
-            handle, params = self._params(int(i))
+            handle, params = self._params(int(i), float(choice[k]))
             spec = self.specs[self.type_of_env[i]]
-            tile_rng = np.random.default_rng(self.rng.integers(2**63))
+            tile_rng = np.random.default_rng(int(seeds[k]))
             hf = self._on_grid(spec.type.generate(tile_rng, params, nominal_friction=self.nominal_friction))
             update_heightfield(models[i], self.hfield_id, hf)
             self.query.set(int(i), hf)
@@ -347,13 +339,13 @@ class TerrainStage:
         return paths
 
 
-def make_terrain_stage(text: str, num_envs: int, rng: np.random.Generator, curriculum_cfg: CurriculumConfig,
+def make_terrain_stage(text: str, num_envs: int, seed: int, curriculum_cfg: CurriculumConfig,
                        edge_margin: float, evaluation: bool = False, policy_dt: float = 0.02,
                        nominal_friction: bool = False) -> FlatStage | TerrainStage:
     """`FlatStage` for 'flat', else a heightfield `TerrainStage` (arguments as `TerrainStage`)."""
     if text.strip() == "flat":
         return FlatStage(num_envs)
-    return TerrainStage(text, num_envs, rng, curriculum_cfg, edge_margin, evaluation, policy_dt, nominal_friction)
+    return TerrainStage(text, num_envs, seed, curriculum_cfg, edge_margin, evaluation, policy_dt, nominal_friction)
 
 
 def check_curriculum_state(text: str, curriculum_cfg: CurriculumConfig, state: dict[str, Any]) -> None:
