@@ -34,9 +34,10 @@ from legged_lbc.mdp.rewards import RewardContext, RewardTerms
 from legged_lbc.mdp.terminations import terminated as fell
 from legged_lbc.mdp.terrain_stage import make_terrain_stage
 from legged_lbc.sim.batched import BatchedSim
+from legged_lbc.sim.legs import LEGS
 from legged_lbc.sim.math3d import yaw_of, yaw_quat
 from legged_lbc.sim.state import RobotState
-from legged_lbc.terrain import load_curriculum_config
+from legged_lbc.terrain import height_at, load_curriculum_config
 
 
 class LeggedEnv(VecEnv):
@@ -217,6 +218,19 @@ class LeggedEnv(VecEnv):
         return log
 
     # ------------------------------------------------------------------ resets
+    def _feet_clear_height(self, env_ids: np.ndarray, xy: np.ndarray, yaw: np.ndarray, feet_b: np.ndarray) -> np.ndarray:
+        """(n,) the lowest base height at which every foot sphere (at base-frame positions `feet_b` (n, 4, 3), the
+        base at `xy` (n, 2) facing `yaw` (n,)) is above the ground under it (its centre and four rim points)."""
+        r = self.robot.model.geom_size[self.robot.model.geom(f"foot_{LEGS[0]}").id, 0]
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        fx, fy = feet_b[:, :, 0], feet_b[:, :, 1]
+        centre = np.stack([xy[:, None, 0] + c * fx - s * fy, xy[:, None, 1] + s * fx + c * fy], axis=-1)   # (n, 4, 2)
+        rim = np.array([[0.0, 0.0], [r, 0.0], [-r, 0.0], [0.0, r], [0.0, -r]])
+        pts = (centre[:, :, None] + rim).reshape(len(env_ids), -1, 2)
+        q = self.terrain_stage.query
+        ground = height_at(q.heights[env_ids], q.cell_size[env_ids], q.origin[env_ids], pts).reshape(len(env_ids), -1, 5)
+        return (ground.max(axis=2) - feet_b[:, :, 2]).max(axis=1) + self.robot.foot_clearance
+
     def reset_envs(self, env_ids: np.ndarray) -> None:
         """Start new episodes in `env_ids` from randomized standing states."""
         n, m, r = len(env_ids), self.robot.model, self.robot
@@ -237,6 +251,9 @@ class LeggedEnv(VecEnv):
         qpos[:, :2] = spawn.xy
         qpos[:, 2] += spawn.z
         qpos[spawn.directional, 3:7] = yaw_quat(spawn.yaw[spawn.directional])
+        if self.terrain_stage.heightfield:   # a foot outside the spawn footprint may stand over higher ground (steps)
+            yaw = np.where(spawn.directional, spawn.yaw, yaw)
+            qpos[:, 2] = np.maximum(qpos[:, 2], self._feet_clear_height(env_ids, qpos[:, :2], yaw, feet_b) + init.drop_height)
         self.commands.heading[np.asarray(env_ids)[spawn.directional]] = spawn.yaw[spawn.directional]
         qvel = np.zeros((n, m.nv))
         qvel[:, :3] = self.rng.uniform(env_ids, -init.base_lin_vel_noise, init.base_lin_vel_noise, (3,))

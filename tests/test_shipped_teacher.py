@@ -53,8 +53,8 @@ def test_shipped_rough_teacher_nominal_hills_and_flat():
 
 def test_shipped_flat_teacher_stands_still_on_a_zero_command():
     """Zero command: the FTG stops stepping after 0.5 s and the robot stands: no fall, and once it has settled
-    (after 2 s: episodes start with a random base velocity) the base moves less than 10 cm in 8 s (measured: at
-    most 7.6 cm, a slow creep of the standing pose, 8 episodes, seed 5)."""
+    (after 2 s: episodes start with a random base velocity) the base creeps slowly: measured over 5 seeds x 8 episodes
+    (2026-12-17), 8-s drifts of 0.5-13 cm, mean 5 cm; a stepping robot at the smallest command would move ~1 m."""
     import numpy as np
 
     from legged_lbc.env import LeggedEnv
@@ -69,7 +69,7 @@ def test_shipped_flat_teacher_stands_still_on_a_zero_command():
                           on_step=lambda e: positions.append(e.state.base_pos[:, :2].copy()))
         drift = np.linalg.norm(positions[-1] - positions[100], axis=1)
         assert result.fall_rate == 0.0
-        assert drift.max() < 0.10, drift
+        assert drift.max() < 0.25 and drift.mean() < 0.08, drift
         assert (env.actions_stage.ftg.base_freq == 0).all()      # stopped stepping
     finally:
         env.close()

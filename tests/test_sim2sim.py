@@ -214,6 +214,7 @@ def _parity(env_cfg, pt, onnx_path, terrain: str, steps: int = 20) -> tuple[floa
         policy = load_policy(pt, env)
         for e in (env, s2s):
             e.commands.fixed = np.array([0.6, 0.0, 0.0])
+            e.commands.steer_all(None)   # as evaluate does: no steering left from the constructor's random commands
             e.reset_envs(np.arange(n))
         s2s.sim.set_state(np.arange(n), env.sim.qpos, env.sim.qvel)
         s2s.state = s2s._read_state()

@@ -137,7 +137,9 @@ def test_tile_regenerates_at_reset():
 def test_curriculum_stats_in_extras_and_update_hook(tmp_path):
     cfg = load_config(TrainConfig, data={"env": {
         "num_envs": 3, "num_threads": 1, "terrain": "rough", "episode_length_s": 0.1,
-        "curriculum": {"n_evaluate": 1, "n_traj": 1, "max_wait": 0, "n_particle": 2, "velocity_window_s": 0.02}},
+        "curriculum": {"n_evaluate": 1, "n_traj": 1, "max_wait": 0, "n_particle": 2, "velocity_window_s": 0.02},
+        # every env commanded to walk: steps slower than MIN_COMMAND record no traversability
+        "commands": {"lin_vel_x": [0.5, 1.0], "zero_prob": 0.0}},
         "num_steps_per_env": 4})
     env = LeggedEnv(cfg.env)
     logs = [env.step(_zero(env))[3]["log"] for _ in range(5)]
