@@ -213,37 +213,12 @@ class Sim2SimEnv:
 
     # ------------------------------------------------------------------ state in our base frame
     def _contact_friction(self, model: mujoco.MjModel) -> np.ndarray:
-        """(4,) sliding friction of each foot's contact with the ground: the higher-priority geom's, else the max."""
-        feet, ground = self.robot.foot_geoms, self._ground_geoms
-        gp, gf = model.geom_priority[ground].max(), model.geom_friction[ground, 0].max()
-        fp, ff = model.geom_priority[feet], model.geom_friction[feet, 0]
-        return np.where(fp > gp, ff, np.where(fp < gp, gf, np.maximum(ff, gf)))
+        """(4,) sliding friction of each foot's contact with the ground (`contact_friction`)."""
+        return contact_friction(model, self.robot.foot_geoms, self._ground_geoms)
 
-    def _read_state(self):
-        """The batch's state as a `RobotState` of OUR base frame (origin, axes) and canonical joint order."""
-        r, sim = self.robot, self.sim
-        qpos, qvel, sens = sim.qpos, sim.qvel, sim.sensordata
-        quat_t = qpos[:, r.base_qpos + 3:r.base_qpos + 7]
-        quat_t = quat_t / np.linalg.norm(quat_t, axis=1, keepdims=True).clip(1e-9)
-        rot_t = quat_to_matrix(quat_t)
-        quat = quat_multiply(quat_t, _conjugate(matrix_to_quat(r.rot)))    # rot_ours = rot_theirs Rᵀ
-        rot = quat_to_matrix(quat)
-        omega_t = qvel[:, r.base_qvel + 3:r.base_qvel + 6]                  # their base frame
-        offset_w = rot_t @ r.offset                                          # their origin → ours, world
-        pos = qpos[:, r.base_qpos:r.base_qpos + 3] + offset_w
-        vel_w = qvel[:, r.base_qvel:r.base_qvel + 3] + np.cross(np.einsum("nij,nj->ni", rot_t, omega_t), offset_w)
-        fa = r.sensor_adr["foot"]
-        n = qpos.shape[0]
-        none = np.zeros((n, 4), dtype=bool)
-        adr = r.sensor_adr
-        thigh = _per_leg(sens[:, adr["thigh"]], adr["thigh_leg"]) if adr["thigh"].size else none
-        shank = _per_leg(sens[:, adr["shank"]], adr["shank_leg"]) if adr["shank"].size else none
-        return RobotState(
-            base_pos=pos, base_quat=quat, base_rot=rot, lin_vel_w=vel_w, lin_vel_b=rotate_inverse(rot, vel_w),
-            ang_vel_b=omega_t @ r.rot.T, gravity_b=-rot[:, 2, :], q=qpos[:, r.qpos_idx], qd=qvel[:, r.qvel_idx],
-            torque=sim.actuator_force[:, r.ctrl_idx].copy(), foot_force_w=-sens[:, fa[:, None] + np.arange(1, 4)],
-            foot_contact=sens[:, fa] > 0, thigh_contact=thigh, shank_contact=shank,
-            base_contact=sens[:, r.sensor_adr["base"][0]] > 0)
+    def _read_state(self) -> RobotState:
+        """The batch's state in our base frame and canonical joint order (`foreign_state`)."""
+        return foreign_state(self.sim, self.robot)
 
     def _observe(self) -> dict:
         """The runner's readings (and a teacher's privileged group) from the current state."""
@@ -264,6 +239,41 @@ class Sim2SimEnv:
                   "foot_contact": s.foot_contact, "thigh_contact": s.thigh_contact, "shank_contact": s.shank_contact,
                   "friction": self.friction, "external_force": np.zeros((n, 3))}
         return self.privileged_layout.assemble("privileged", values)
+
+
+def contact_friction(model: mujoco.MjModel, feet: np.ndarray, ground: np.ndarray) -> np.ndarray:
+    """(4,) sliding friction of each foot geom's contact with the `ground` geoms: the higher-priority geom's, else
+    the max (MuJoCo's rule)."""
+    gp, gf = model.geom_priority[ground].max(), model.geom_friction[ground, 0].max()
+    fp, ff = model.geom_priority[feet], model.geom_friction[feet, 0]
+    return np.where(fp > gp, ff, np.where(fp < gp, gf, np.maximum(ff, gf)))
+
+
+def foreign_state(sim: BatchedSim, r: ForeignRobot) -> RobotState:
+    """The batch's state in the other model as a `RobotState` of OUR base frame (origin, axes) and canonical joint
+    order."""
+    qpos, qvel, sens = sim.qpos, sim.qvel, sim.sensordata
+    quat_t = qpos[:, r.base_qpos + 3:r.base_qpos + 7]
+    quat_t = quat_t / np.linalg.norm(quat_t, axis=1, keepdims=True).clip(1e-9)
+    rot_t = quat_to_matrix(quat_t)
+    quat = quat_multiply(quat_t, _conjugate(matrix_to_quat(r.rot)))    # rot_ours = rot_theirs Rᵀ
+    rot = quat_to_matrix(quat)
+    omega_t = qvel[:, r.base_qvel + 3:r.base_qvel + 6]                  # their base frame
+    offset_w = rot_t @ r.offset                                          # their origin → ours, world
+    pos = qpos[:, r.base_qpos:r.base_qpos + 3] + offset_w
+    vel_w = qvel[:, r.base_qvel:r.base_qvel + 3] + np.cross(np.einsum("nij,nj->ni", rot_t, omega_t), offset_w)
+    fa = r.sensor_adr["foot"]
+    n = qpos.shape[0]
+    none = np.zeros((n, 4), dtype=bool)
+    adr = r.sensor_adr
+    thigh = _per_leg(sens[:, adr["thigh"]], adr["thigh_leg"]) if adr["thigh"].size else none
+    shank = _per_leg(sens[:, adr["shank"]], adr["shank_leg"]) if adr["shank"].size else none
+    return RobotState(
+        base_pos=pos, base_quat=quat, base_rot=rot, lin_vel_w=vel_w, lin_vel_b=rotate_inverse(rot, vel_w),
+        ang_vel_b=omega_t @ r.rot.T, gravity_b=-rot[:, 2, :], q=qpos[:, r.qpos_idx], qd=qvel[:, r.qvel_idx],
+        torque=sim.actuator_force[:, r.ctrl_idx].copy(), foot_force_w=-sens[:, fa[:, None] + np.arange(1, 4)],
+        foot_contact=sens[:, fa] > 0, thigh_contact=thigh, shank_contact=shank,
+        base_contact=sens[:, r.sensor_adr["base"][0]] > 0)
 
 
 def _conjugate(q: np.ndarray) -> np.ndarray:

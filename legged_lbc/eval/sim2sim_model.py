@@ -107,6 +107,10 @@ class ForeignRobot:
     def num_joints(self) -> int:
         return len(self.joint_names)
 
+    @property
+    def num_feet(self) -> int:
+        return len(self.foot_geoms)
+
     def standing_qpos(self, yaw: np.ndarray, q: np.ndarray, drop: float, ground_z: np.ndarray,
                       xy: np.ndarray) -> np.ndarray:
         """(n, nq) states with our base frame upright at heading `yaw` (n,), joints `q` (n, 12) canonical, our base

@@ -10,7 +10,8 @@ StudentTrainConfig: env and model), so evaluate.py, export_onnx.py and the suite
 RL config is the run folder's config.yaml.
 
 With `target.enabled` the run fine-tunes in the target world (`target_world.py`): rewards a robot can compute,
-a critic on the student's own history, no teacher, a budget in robot time."""
+a critic on the student's own history, no teacher, a budget in robot time; with `target.mjcf` in another MuJoCo
+model of the robot (`mjcf_world.py`)."""
 
 from __future__ import annotations
 
@@ -31,8 +32,8 @@ from legged_lbc.learning.checkpoint import STUDENT, TEACHER, Checkpoint, Checkpo
 from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
                                          seed_everything, update_on_all_cores)
 from legged_lbc.learning.student_rl import CRITIC_MODES
-from legged_lbc.learning.target_world import (EstimateRewardEnv, TargetWorldConfig, check_world,
-                                              history_critic_config, iterations_for)
+from legged_lbc.learning.target_world import (TargetWorldConfig, check_world, history_critic_config, iterations_for,
+                                              target_env_class)
 from legged_lbc.learning.student_training import StudentModelConfig, StudentTrainConfig, rsl_rl_student_config
 from legged_lbc.learning.training import TrainConfig, make_rank_env, rsl_rl_config
 
@@ -231,7 +232,7 @@ def train_student_rl(cfg: StudentRLTrainConfig, run_dir: Path, resume: bool = Fa
     seed_everything(distributed.rank_seed(cfg.seed, distributed.context().rank))
     cfg.env.seed = cfg.seed
     ctx = distributed.context()
-    env = make_rank_env(cfg.env, cfg.seed, EstimateRewardEnv if cfg.target.enabled else LeggedEnv)
+    env = make_rank_env(cfg.env, cfg.seed, target_env_class(cfg.target))   # the target world's env, if enabled
     robot_step_s = cfg.num_steps_per_env * env.num_envs * ctx.world_size * env.dt
     if cfg.target.robot_time_s is not None:
         cfg.max_iterations = iterations_for(cfg.target.robot_time_s, cfg.num_steps_per_env, env.num_envs,

@@ -1,22 +1,26 @@
 """Fine-tuning in the target world: the deployed student keeps learning with only what a robot has.
 
-- `EstimateRewardEnv`: the training env (e.g. our model with a drive it was not trained on:
-  `env.actuator.type=reference_lstm env.actuator.path=../shared/reference/actuators/anydrive_v3_lstm.pt`) whose
-  rewards read the state estimate (the sensed, delayed state with the observation noise of the base velocity and
+Two worlds, chosen by `target.mjcf`:
+- our model with a drive it was not trained on (`EstimateRewardEnv`; e.g.
+  `env.actuator.type=reference_lstm env.actuator.path=../shared/reference/actuators/anydrive_v3_lstm.pt`);
+- another MuJoCo model of the robot (`target.mjcf`: an MJCF file, e.g. MuJoCo Menagerie's ANYmal C; `mjcf_world.py`
+  `MjcfWorldEnv`): its own bodies, inertias, joint damping, contacts and timestep, with the policy's actuator model
+  on its joints, our base frame and canonical joint order read from its state, our terrain tiles.
+In both:
+- rewards read the state estimate (the sensed, delayed state with the observation noise of the base velocity and
   orientation terms), joint torques and the actions; reward terms that need the terrain or contact forces
   (`foot_clearance`, `body_collision`) are refused;
 - the critic is a `StudentModel` on the student's own history (no privileged group, no teacher); it starts from
   the actor's normalization and encoder, with a fresh value head;
-- the budget is robot time: the sum over all simulated robots (envs × ranks × steps × policy dt).
-Another MJCF as the target world (Menagerie's ANYmal C through `eval/sim2sim.py`) is checked for the policy's
-joints and otherwise refused: `Sim2SimEnv` is not a training VecEnv yet (it has no rewards and steps joint
-targets through the ONNX runner)."""
+- the budget is robot time: the sum over all simulated robots (envs × ranks × steps × policy dt)."""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -41,13 +45,16 @@ class TargetWorldConfig:
     robot_time_s: float | None = None
     """Budget in robot time (sum over all simulated robots); sets max_iterations. None: max_iterations."""
     mjcf: str | None = None
-    """Another MJCF as the world (checked for the policy's joints; not yet trainable)."""
+    """Another MuJoCo model as the world: an MJCF file (relative to the repository root or absolute; 'ours': our own
+    model through the same path); None: our model (the env's drive)."""
     critic_hidden_dims: list[int] = field(default_factory=lambda: [256, 128, 64])
     """The history critic's value head over [o_t, latent]."""
 
     def validate(self) -> None:
         if self.robot_time_s is not None and self.robot_time_s <= 0:
             raise ConfigError(f"target.robot_time_s (the robot-time budget) must be > 0, got {self.robot_time_s:g}")
+        if self.mjcf and not self.enabled:
+            raise ConfigError(f"target.mjcf '{self.mjcf}' is the target world's model: set target.enabled=true")
 
 
 def check_robot_rewards(weights: dict[str, float]) -> None:
@@ -60,20 +67,25 @@ def check_robot_rewards(weights: dict[str, float]) -> None:
 
 
 def check_world(env_cfg: EnvConfig, target: TargetWorldConfig) -> None:
-    """Before building anything: the rewards are robot-measurable and another MJCF has the policy's joints."""
+    """Before building anything: the rewards are robot-measurable; another MJCF exists, has the policy's joints and
+    steps the policy in whole physics steps (one-line `ConfigError`s)."""
     check_robot_rewards(env_cfg.rewards.weights)
     if target.mjcf:
-        from legged_lbc.actuators.base import resolve_path
-        from legged_lbc.eval.sim2sim_spec import Sim2SimError, check_joints, read_spec
-        from legged_lbc.sim.robot import load_robot_config
+        from legged_lbc.learning.mjcf_world import check_mjcf_world
 
-        try:
-            spec, name = read_spec(resolve_path(target.mjcf))
-            check_joints(spec, list(load_robot_config(env_cfg.robot).joint_names), name)
-        except Sim2SimError as exc:
-            raise ConfigError(f"target.mjcf: {exc}") from None
-        raise ConfigError(f"target.mjcf '{target.mjcf}': training in another MJCF is not supported yet (Sim2SimEnv "
-                          f"has no rewards); use our model with another drive (env.actuator.type/path)")
+        check_mjcf_world(env_cfg, target.mjcf)
+
+
+def target_env_class(target: TargetWorldConfig) -> Callable[[EnvConfig], LeggedEnv]:
+    """The env a run builds from its env config (`training.make_rank_env`): the student's env, the estimate-reward
+    env in our model, or the world of another MJCF."""
+    if not target.enabled:
+        return LeggedEnv
+    if not target.mjcf:
+        return EstimateRewardEnv
+    from legged_lbc.learning.mjcf_world import MjcfWorldEnv, resolve_mjcf
+
+    return functools.partial(MjcfWorldEnv, mjcf=resolve_mjcf(target.mjcf))
 
 
 def iterations_for(robot_time_s: float, num_steps: int, num_envs: int, world_size: int, dt: float) -> int:
@@ -85,11 +97,15 @@ class EstimateRewardEnv(LeggedEnv):
     """LeggedEnv whose rewards read what the robot measures: the sensed state, with the observation noise of its
     base velocity and orientation (a noise stream of its own: the env's other random draws are unchanged)."""
 
-    def __init__(self, cfg: EnvConfig) -> None:
+    def __init__(self, cfg: EnvConfig, device: str = "cpu") -> None:
         check_robot_rewards(cfg.rewards.weights)
         self._estimate_rng = EnvRandom(cfg.seed, STREAM_ESTIMATE, cfg.num_envs)
-        super().__init__(cfg)
-        noise = cfg.randomization.observation_noise
+        super().__init__(cfg, device)
+        self._init_estimate_noise()
+
+    def _init_estimate_noise(self) -> None:
+        """The noise amplitudes of the estimated fields (the policy group's, if observation noise is on)."""
+        noise = self.cfg.randomization.observation_noise
         self._estimate_noise = {}
         if noise.enabled:
             amp = self.obs_layout.noise_amplitude("policy", noise.scales)

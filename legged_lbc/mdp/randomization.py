@@ -163,12 +163,15 @@ class Randomizer:
     `external_force` (N, 3), `motor_scale` (N, 12) or None, `q_offset` (N, 12) or None."""
 
     def __init__(self, cfg: RandomizationConfig, num_envs: int, rng: EnvRandom, model: mujoco.MjModel,
-                 base_body: str, default_friction: float, per_env_friction: bool) -> None:
+                 base_body: str, default_friction: float, per_env_friction: bool,
+                 foot_geoms: np.ndarray | None = None) -> None:
         """`per_env_friction`: the env's models are separate and the foot geoms' friction is written per
-        episode (set when friction is randomized or a heightfield terrain supplies it)."""
+        episode (set when friction is randomized or a heightfield terrain supplies it). `foot_geoms`: the feet's
+        geom ids, LF, RF, LH, RH (default: the geoms named foot_<leg>, as robot.py names them)."""
         self.cfg, self.rng, self.n = cfg, rng, num_envs
         self.base_id = model.body(base_body).id
-        self.foot_geoms = np.array([model.geom(f"foot_{leg}").id for leg in LEGS])
+        self.foot_geoms = (np.array([model.geom(f"foot_{leg}").id for leg in LEGS]) if foot_geoms is None
+                           else np.asarray(foot_geoms, dtype=np.int64))
         self.nominal_mass = float(model.body_mass[self.base_id])
         self.nominal_ipos = model.body_ipos[self.base_id].copy()
         self.per_env_friction = per_env_friction or cfg.friction.enabled
