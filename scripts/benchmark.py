@@ -249,6 +249,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--eval-seed", type=int, default=123)
     t.add_argument("--confirm-seed", type=int, default=11)
     t.add_argument("--run-dir", help="keep the run's checkpoints and TensorBoard logs here (default: a temp dir)")
+    t.add_argument("--resume", action="store_true", help="continue the interrupted run in --run-dir from its last "
+                   "checkpoint (same options); its clock resumes at that checkpoint's training time")
     t.add_argument("--plot", help="write the success-vs-wall-time plot here (PNG)")
     t.add_argument("--json", help="also write the result here")
     t.add_argument("overrides", nargs="*", help="config overrides key.sub=value (e.g. ppo.symmetry=lr)")
@@ -299,7 +301,16 @@ def main(argv: list[str] | None = None) -> int:
         if min(args.eval_every, args.episodes, args.confirm_episodes) < 1 or not args.seconds > 0:
             t.error("--eval-every, --episodes and --confirm-episodes must be >= 1 and --seconds > 0")
         args.init_from = None if args.init_from == "none" else args.init_from
-        if args.init_from and not Path(args.init_from).is_file():
+        if args.resume:
+            from legged_lbc.eval.teacher_benchmark import load_state
+
+            if not args.run_dir:
+                t.error("--resume needs the --run-dir of the run to continue")
+            try:
+                load_state(args.run_dir)
+            except ConfigError as exc:
+                t.error(str(exc))
+        elif args.init_from and not Path(args.init_from).is_file():
             t.error(f"--init-from '{args.init_from}' does not exist")
         try:
             select_rows(args.rows)

@@ -87,3 +87,42 @@ def test_bad_input_is_refused_with_one_line(args, message, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) >= 1 and " teacher: error: " in err[-1] and message in err[-1]
+
+
+def test_an_interrupted_run_resumes_with_its_clock_and_checks(tmp_path, monkeypatch):
+    """A run killed after its third check resumes from its last checkpoint: the checks before that checkpoint are
+    kept, the clock continues from the checkpoint's training time (the time after it is reported as lost), env
+    steps count every iteration once, and a resume without the run's state is refused with one line."""
+    calls = []
+
+    class Killed(Exception):
+        pass
+
+    def fake(policy, env_cfg, rows, episodes, seconds, seed):
+        calls.append(episodes)
+        if len(calls) == 4:
+            raise Killed   # the process dies inside its fourth check
+        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 1.0,
+                 "holds": len(calls) > 4, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+
+    monkeypatch.setattr(tb, "evaluate_rows", fake)
+    run = tmp_path / "run"
+    common = ["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
+              "--time-limit-h", "1", "--eval-every", "1", "--episodes", "3", "--confirm-episodes", "5",
+              "--rows", "flat", "--run-dir", str(run), *TOY, "save_interval=2"]
+    main = script_main("benchmark")
+    with pytest.raises(Killed):
+        main(common)
+    before = json.loads((run / tb.BENCH_STATE).read_text())
+    assert [e["iteration"] for e in before["evaluations"]] == [0, 1, 2]
+    out_json = tmp_path / "t.json"
+    assert main([*common, "--resume", "--json", str(out_json)]) == 0
+    r = json.loads(out_json.read_text())
+    # model_2.pt (iterations 0-2) is the last checkpoint: the run resumes at iteration 3 and holds there
+    assert [e["iteration"] for e in r["evaluations"]] == [0, 1, 2, 3]
+    assert r["evaluations"][:3] == before["evaluations"]
+    assert r["held"] and r["segments"] == 2 and r["iteration_to_accept"] == 3 and r["iterations"] == 4
+    assert r["env_steps_to_accept"] == 4 * 4 * 8
+    assert r["wall_s_to_accept"] > before["evaluations"][2]["train_wall_s"] and r["lost_train_s"] >= 0.0
+    with pytest.raises(SystemExit):
+        main(["teacher", "--time-limit-h", "1", "--resume", "--run-dir", str(tmp_path / "none")])

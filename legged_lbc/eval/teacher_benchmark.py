@@ -9,6 +9,7 @@ Env steps are iterations × num_steps_per_env × num_envs: mirrored samples (`pp
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import time
 from dataclasses import asdict, dataclass
@@ -20,6 +21,7 @@ from legged_lbc.config import ConfigError, load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.eval.compare import PROTOCOLS
 from legged_lbc.eval.evaluation import eval_env_config, evaluate
+from legged_lbc.files import write_atomic
 from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 from legged_lbc.provenance import cpu_name, git_commit
 
@@ -80,14 +82,38 @@ def evaluate_rows(policy, env_cfg, rows: tuple[AcceptanceRow, ...], episodes: in
     return out
 
 
+BENCH_STATE = "benchmark_state.json"
+"""In the run folder: the benchmark's clock per iteration and its checks so far (what `--resume` continues)."""
+
+
+def _write_state(run_dir: Path | None, state: dict) -> None:
+    if run_dir is not None:
+        write_atomic(run_dir / BENCH_STATE, lambda f: f.write(json.dumps(state).encode()))
+
+
+def load_state(run_dir: str | Path) -> dict:
+    """The state `--resume` continues (ConfigError naming what is missing)."""
+    path = Path(run_dir) / BENCH_STATE
+    if not path.is_file():
+        raise ConfigError(f"--resume: '{run_dir}' holds no {BENCH_STATE}; resume a run folder that "
+                          f"`benchmark.py teacher --run-dir` wrote")
+    return json.loads(path.read_text())
+
+
 def bench_teacher(args: argparse.Namespace) -> dict:
-    """Train, check, confirm; the result as a JSON-able dict (see the module docstring)."""
+    """Train, check, confirm; the result as a JSON-able dict (see the module docstring). With `args.resume` the
+    run in `args.run_dir` continues from its last checkpoint: its training clock resumes at the time that
+    checkpoint had cost, and the time spent after it before the interruption is reported as `lost_train_s`."""
     cfg = load_config(TrainConfig, args.config, ["max_iterations=1000000"] + list(args.overrides))
     rows = select_rows(args.rows)
     limit_s = args.time_limit_h * 3600.0
     steps_per_it = cfg.num_steps_per_env * cfg.env.num_envs
     holder: dict = {}
-    clock = {"start": time.perf_counter(), "eval_s": 0.0, "first_it": None}
+    run_path = Path(args.run_dir) if args.run_dir else None
+    resume = getattr(args, "resume", False)
+    state = load_state(run_path) if resume else {"first_it": None, "clock": {}, "evaluations": [],
+                                                  "confirmations": [], "lost_train_s": 0.0, "segments": 0}
+    clock = {"start": time.perf_counter(), "eval_s": 0.0, "base_s": 0.0, "segment_start": None}
     train_stats: list[dict] = []
     evaluations: list[dict] = []
     confirmations: list[dict] = []
@@ -101,20 +127,43 @@ def bench_teacher(args: argparse.Namespace) -> dict:
         clock["eval_s"] += dt
         return results, dt
 
+    def start_segment(it: int) -> None:
+        """The first iteration of this process: a fresh run, or a resume at iteration `it`."""
+        clock["segment_start"] = it
+        if state["first_it"] is None:
+            state["first_it"] = it
+        done = [int(k) for k in state["clock"] if int(k) < it]
+        clock["base_s"] = state["clock"][str(max(done))] if done else 0.0
+        last = max((float(v) for v in state["clock"].values()), default=0.0)
+        state["lost_train_s"] += max(0.0, last - clock["base_s"])
+        state["clock"] = {k: v for k, v in state["clock"].items() if int(k) < it}
+        evaluations.extend(e for e in state["evaluations"] if e["iteration"] < it)
+        confirmations.extend(c for c in state["confirmations"] if c["iteration"] < it)
+        state["segments"] += 1
+
+    def save_state() -> None:
+        state.update(evaluations=evaluations, confirmations=confirmations)
+        _write_state(run_path, state)
+
     def on_iteration(it: int, stats: dict) -> None:
         runner: TeacherRunner = holder["runner"]
         runner.logger.bar.total = None   # runs to acceptance or the time limit: no fixed total
+        if clock["segment_start"] is None:
+            start_segment(it)
         train_stats.append(stats)
-        clock["first_it"] = it if clock["first_it"] is None else clock["first_it"]
-        train_s = time.perf_counter() - clock["start"] - clock["eval_s"]
-        done_its = it + 1 - clock["first_it"]
+        train_s = clock["base_s"] + time.perf_counter() - clock["start"] - clock["eval_s"]
+        state["clock"][str(it)] = train_s
+        done_its = it + 1 - state["first_it"]
         if done_its % args.eval_every and train_s < limit_s:
+            if done_its % 5 == 0:
+                save_state()
             return
         entry = {"iteration": it, "train_wall_s": train_s, "env_steps": done_its * steps_per_it,
                  "wall_s": time.perf_counter() - clock["start"]}
         entry["results"], entry["eval_s"] = checks(runner, args.episodes, args.eval_seed)
         entry["all_hold"] = all(r["holds"] for r in entry["results"])
         evaluations.append(entry)
+        save_state()
         summary = ", ".join(f"{r['row']} {r['protocol'][:3]} {r['success_rate']:.2f}" for r in entry["results"])
         print(f"\n[teacher] it {it} train {train_s:.0f}s: {summary}", flush=True)
         if entry["all_hold"]:
@@ -122,6 +171,7 @@ def bench_teacher(args: argparse.Namespace) -> dict:
             held = all(r["holds"] for r in results)
             confirmations.append({"iteration": it, "train_wall_s": train_s, "eval_s": dt, "all_hold": held,
                                   "results": results})
+            save_state()
             print(f"[teacher] confirmation at {args.confirm_episodes} episodes, seed {args.confirm_seed}: "
                   f"{'held' if held else 'failed'}", flush=True)
             if held:
@@ -137,16 +187,18 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(args.run_dir or tmp)
         try:
-            train(cfg, run_dir, on_iteration=on_iteration, runner_holder=holder, init_from=args.init_from)
+            train(cfg, run_dir, resume=resume, on_iteration=on_iteration, runner_holder=holder,
+                  init_from=None if resume else args.init_from)
         except _Stop:
             pass
     wall_s = time.perf_counter() - clock["start"]
     per_it = train_stats[1:] or train_stats   # the first iteration includes start-up
-    train_s = wall_s - clock["eval_s"]
-    iterations = len(train_stats)
+    train_s = clock["base_s"] + wall_s - clock["eval_s"]
+    iterations = len(state["clock"])
     out.update({
         "time_limit_s": limit_s, "iterations": iterations, "env_steps": iterations * steps_per_it,
-        "train_wall_s": train_s, "eval_s_total": clock["eval_s"], "wall_s": wall_s,
+        "train_wall_s": train_s, "lost_train_s": state["lost_train_s"], "segments": state["segments"],
+        "eval_s_total": sum(e["eval_s"] for e in evaluations + confirmations), "wall_s": wall_s,
         "env_steps_per_s": iterations * steps_per_it / max(train_s, 1e-9),
         "env_steps_per_s_during_collection": float(np.mean([s["env_steps_per_s"] for s in per_it])) if per_it else None,
         "cpu": cpu_name(), "commit": git_commit(), "config": str(args.config), "overrides": list(args.overrides),
