@@ -32,12 +32,20 @@ from legged_lbc.mdp.observations import ObservationBuilder
 from legged_lbc.mdp.randomization import Randomizer
 from legged_lbc.mdp.rewards import RewardContext, RewardTerms
 from legged_lbc.mdp.terminations import terminated as fell
-from legged_lbc.mdp.terrain_stage import make_terrain_stage
+from legged_lbc.mdp.terrain_stage import FlatStage, TerrainStage, make_terrain_stage
 from legged_lbc.sim.batched import BatchedSim
 from legged_lbc.sim.legs import LEGS
 from legged_lbc.sim.math3d import yaw_of, yaw_quat
 from legged_lbc.sim.state import RobotState
 from legged_lbc.terrain import height_at, load_curriculum_config
+
+
+def env_terrain_stage(cfg: EnvConfig) -> FlatStage | TerrainStage:
+    """The terrain stage of an env config: its terrain, curriculum overrides, edge margin and protocol."""
+    return make_terrain_stage(cfg.terrain, cfg.num_envs, cfg.seed,
+                              load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
+                              cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt,
+                              nominal_friction=cfg.terrain_nominal_friction)
 
 
 class LeggedEnv(VecEnv):
@@ -48,11 +56,7 @@ class LeggedEnv(VecEnv):
         self.num_envs = n = cfg.num_envs
         self.rng = EnvRandom(cfg.seed, STREAM_ENV, n)
         """Initial states, commands and FTG phases, keyed by global env index (mdp/env_random.py)."""
-        self.terrain_stage = make_terrain_stage(
-            cfg.terrain, n, cfg.seed,
-            load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
-            cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt,
-            nominal_friction=cfg.terrain_nominal_friction)
+        self.terrain_stage = env_terrain_stage(cfg)
         self.robot = self.terrain_stage.build_robot(cfg.robot, cfg.sim)
         self.actuator = ActuatorStage(cfg.actuator, self.robot, n, strength=cfg.randomization.motor_strength != [1.0, 1.0])
         separate = self.terrain_stage.heightfield or cfg.randomization.needs_models
@@ -263,6 +267,11 @@ class LeggedEnv(VecEnv):
             self.action_delay.reset(env_ids, q)
         if self.obs_delay is not None:
             self.obs_delay.reset(env_ids, qpos, qvel)
+        self._start_episodes(env_ids, q)
+
+    def _start_episodes(self, env_ids: np.ndarray, q: np.ndarray) -> None:
+        """After the sim state of `env_ids` is set (standing at joint positions `q`): actuator, FTG, history,
+        commands and episode counters start afresh, and the state is read."""
         self.actuator.reset(env_ids)
         self.actions_stage.reset(env_ids, self.rng)
         self.obs_builder.reset(env_ids)

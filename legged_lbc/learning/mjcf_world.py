@@ -37,6 +37,7 @@ from legged_lbc.actuators.base import resolve_path
 from legged_lbc.actuators.stage import ActuatorStage
 from legged_lbc.config import ConfigError
 from legged_lbc.deploy.contract import PolicyMetadata
+from legged_lbc.env import env_terrain_stage
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.eval.sim2sim import OURS, contact_friction, foreign_state
 from legged_lbc.eval.sim2sim_model import ForeignRobot, load_foreign_robot
@@ -50,11 +51,10 @@ from legged_lbc.mdp.observation_terms import ObservationLayout
 from legged_lbc.mdp.observations import ObservationBuilder
 from legged_lbc.mdp.randomization import Randomizer
 from legged_lbc.mdp.rewards import RewardTerms
-from legged_lbc.mdp.terrain_stage import make_terrain_stage
 from legged_lbc.sim.batched import BatchedSim
 from legged_lbc.sim.kinematics import LegKinematics
 from legged_lbc.sim.robot import Robot, build_spec, load_robot, load_robot_config
-from legged_lbc.terrain import height_at, load_curriculum_config
+from legged_lbc.terrain import height_at
 
 MAX_NATIVE_SUBSTEPS = 16
 """The compiled actuator net logs at most this many physics steps per call (`actuators/native_net.py`); beyond
@@ -129,11 +129,7 @@ class MjcfWorldEnv(EstimateRewardEnv):
         self.num_envs = n = cfg.num_envs
         self.rng = EnvRandom(cfg.seed, STREAM_ENV, n)
         self._estimate_rng = EnvRandom(cfg.seed, STREAM_ESTIMATE, n)
-        self.terrain_stage = make_terrain_stage(
-            cfg.terrain, n, cfg.seed,
-            load_curriculum_config(overrides=[f"{k}={v}" for k, v in cfg.curriculum.items()]),
-            cfg.terrain_edge_margin, evaluation=cfg.evaluation, policy_dt=cfg.policy_dt,
-            nominal_friction=cfg.terrain_nominal_friction)
+        self.terrain_stage = env_terrain_stage(cfg)
         hfield = self.terrain_stage.heightfield
         ours = load_robot(cfg.robot, cfg.sim)                # the policy's robot: joints, pose, gains, kinematics
         kin = LegKinematics.from_robot(ours)
@@ -226,19 +222,7 @@ class MjcfWorldEnv(EstimateRewardEnv):
         ang = self.rng.uniform(ids, -init.base_ang_vel_noise, init.base_ang_vel_noise, (3,))
         qvel[:, r.base_qvel + 3:r.base_qvel + 6] = ang @ r.rot      # our base frame → theirs (Rᵀ ω)
         self.sim.set_state(ids, qpos, qvel)
-        self.actuator.reset(ids)
-        self.actions_stage.reset(ids, self.rng)
-        self.obs_builder.reset(ids)
-        self.commands.resample(ids)
-        self.joint_targets[ids] = q
-        for buf in (self.actions, self.last_actions, self.last_last_actions):
-            buf[ids] = 0.0
-        self._ep_len[ids] = 0
-        self._ep_lin_err[ids] = 0.0
-        self._ep_yaw_err[ids] = 0.0
-        for v in self._ep_sums.values():
-            v[ids] = 0.0
-        self._read_state()
+        self._start_episodes(ids, q)
 
     def _lift_over_ground(self, ids: np.ndarray, qpos: np.ndarray, drop: float) -> np.ndarray:
         """(n,) how far to raise the standing states `qpos` (n, nq) of envs `ids` so that every foot sphere's bottom is `drop` above
