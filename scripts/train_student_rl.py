@@ -9,10 +9,16 @@ The env is the student checkpoint's training env (the teacher's rewards, terrain
 the config's `env:` keys and key=value overrides change it. Checkpoints are student checkpoints: evaluate.py,
 export_onnx.py and the suite take them as they take a DAgger student (they act with the mean).
 
+With `target.enabled` the student fine-tunes in a target world with only what a robot measures (rewards from the
+state estimate, a critic on its own history, no teacher, a budget in robot time `target.robot_time_s`): our model
+with another drive (configs/student_rl_target.yaml) or another MJCF, `target.mjcf` (configs/student_rl_menagerie.yaml:
+MuJoCo Menagerie's ANYmal C).
+
 Examples:
   python scripts/train_student_rl.py --student export/anymal_c/student.pt --teacher export/anymal_c/teacher_rough.pt \\
       --config configs/student_rl.yaml --time-limit-min 30
   python scripts/train_student_rl.py --config configs/student_rl.yaml algorithm.critic_mode=finetune algorithm.lam=0.95
+  python scripts/train_student_rl.py --config configs/student_rl_menagerie.yaml --time-limit-min 60
   python scripts/train_student_rl.py --resume runs/student_rl_20261218-070000
 TensorBoard: tensorboard --logdir runs (Loss/critic_explained_variance, Loss/critic_warmup, Loss/imitation_weight,
 Loss/surrogate, Loss/value, Loss/kl, Policy/mean_std). Ctrl-C or SIGTERM saves a checkpoint first.
