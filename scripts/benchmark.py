@@ -2,7 +2,8 @@
 """Benchmarks, measured side by side in one run.
 
   sim        environment policy steps/s vs the physics limit (one bare mujoco.rollout call replaying the same
-             controls from the same initial states on the same threads) and their ratio.
+             controls from the same initial states on the same threads) and their ratio; --processes K splits
+             the envs over K lockstep processes of one physics thread each (the layout of K ranks).
   walk       train a flat-ground teacher from scratch and report the wall time to the walking criterion.
   rollout    env steps/s of each --policy driving its own training env (the rough curriculum for the rough teacher
              and the student), policy inference included, rounds alternating between the policies;
@@ -20,6 +21,7 @@
 
 Examples:
   python scripts/benchmark.py sim --num-envs 256 --json bench.json
+  python scripts/benchmark.py sim --num-envs 256 --processes 2 --terrain rough --config configs/teacher_rough.yaml
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
   python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \
       --run-dir runs/bench_teacher --json teacher.json --plot teacher.png
@@ -42,71 +44,8 @@ from legged_lbc import REPO_ROOT  # first: it sets up threading before torch loa
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from legged_lbc.config import load_config
 from legged_lbc.env import LeggedEnv
-from legged_lbc.learning.training import TrainConfig
 from legged_lbc.provenance import cpu_name
-
-def _policy_fn(env: LeggedEnv, policy_path: str | None):
-    if policy_path is None:
-        return lambda obs: torch.zeros(env.num_envs, env.num_actions)  # FTG stepping in place
-    from legged_lbc.learning.policy import load_policy
-
-    return load_policy(policy_path, env)
-
-
-def bench_sim(args: argparse.Namespace) -> dict:
-    overrides = [f"env.num_envs={args.num_envs}", f"env.num_threads={args.threads}"] + args.overrides
-    if args.terrain != "flat":
-        overrides.append(f"env.terrain={args.terrain}")
-    cfg = load_config(TrainConfig, args.config, overrides)
-    env = LeggedEnv(cfg.env)
-    act = _policy_fn(env, args.policy)
-    obs = env.get_observations()
-    for _ in range(args.warmup):
-        obs, *_ = env.step(act(obs))
-    sim = env.sim
-    rounds = []
-    for _ in range(args.rounds):  # env and physics limit alternate, so machine noise hits both alike
-        initial, initial_ws = sim.state.copy(), sim.warmstart.copy()
-        # Time the env (policy inference excluded), recording every physics step's controls.
-        sim.record, sim.record_s = [], 0.0
-        env_time = 0.0
-        with torch.inference_mode():
-            for _ in range(args.steps):
-                a = act(obs)
-                t0 = time.perf_counter()
-                obs, *_ = env.step(a)
-                env_time += time.perf_counter() - t0
-        env_time -= sim.record_s   # the recording exists for the replay only
-        controls = np.stack(sim.record)  # (steps × substeps, N, nu + 6 nbody)
-        sim.record = None
-        # Physics limit: one bare rollout of all envs from the same states through the same controls.
-        t0 = time.perf_counter()
-        final = sim.replay(initial, initial_ws, controls)
-        limit_time = time.perf_counter() - t0
-        gap = np.abs(final[:, 1:1 + sim.model.nq] - sim.qpos).max(axis=1)
-        rounds.append((env_time, limit_time, float(np.mean(gap < 1e-6))))
-    n_steps = env.num_envs * args.steps
-    ratios = [lim / e for e, lim, _ in rounds]
-    k = int(np.argsort(ratios)[len(ratios) // 2])  # the median round
-    env_time, limit_time, identical = rounds[k]
-    out = {
-        "env_steps_per_s": n_steps / env_time,
-        "physics_limit_steps_per_s": n_steps / limit_time,
-        "ratio": ratios[k],
-        "num_envs": env.num_envs,
-        "threads": sim.num_threads,
-        "substeps": cfg.env.decimation,
-        "policy_steps": args.steps,
-        "terrain": args.terrain,
-        "ratio_per_round": ratios,
-        "replay_match_share": identical,
-        "note": "median of alternating rounds; replay_match_share: envs whose bare replay ended within 1e-6 "
-                "of the env run (envs reset during the round differ)",
-    }
-    env.close()
-    return out
 
 
 def bench_symmetry(args: argparse.Namespace) -> dict:
@@ -220,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("sim", help="environment throughput vs the physics limit")
     p.add_argument("--num-envs", type=int, default=256)
     p.add_argument("--threads", type=int, default=0, help="physics threads (0 = one per core)")
+    p.add_argument("--processes", type=int, default=1, help="split the envs over this many processes of one "
+                   "physics thread each, in lockstep (as data-parallel ranks run them)")
     p.add_argument("--terrain", default="flat", help="flat (plane), rough (a mix: hills, steps, stairs from their "
                    "curricula), or any env.terrain string, e.g. stairs:step_height=0.12")
     p.add_argument("--steps", type=int, default=100, help="policy steps timed per round")
@@ -326,7 +267,11 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--num-envs {args.num_envs} is not a multiple of --threads {args.threads}")
         out = bench_distributed(args)
     elif args.cmd == "sim":
-        out = bench_sim(args)
+        from legged_lbc.eval.sim_benchmark import bench_sim
+
+        if not 1 <= args.processes <= args.num_envs:
+            p.error(f"--processes must be in 1..--num-envs ({args.num_envs}), got {args.processes}")
+        out = bench_sim(vars(args))
     elif args.cmd == "rollout":
         from legged_lbc.eval.rollout_benchmark import rollout_steps_per_s, seconds_per_iteration
 

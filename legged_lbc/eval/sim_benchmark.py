@@ -1,0 +1,126 @@
+"""`benchmark.py sim`: environment policy steps/s against the physics limit, in one process or several.
+
+The physics limit is one bare `mujoco.rollout` call replaying the controls the env applied (torques recorded
+every physics step) from the same initial states on the same threads: MuJoCo alone, without the Python around
+it, the per-step thread hand-offs or the actuator callback. Env and limit rounds alternate, so machine noise
+hits both alike; the median round is reported.
+
+With `processes` K > 1 the envs are split over K processes of one physics thread each (as K ranks of
+data-parallel training would run them, envs keyed by their global index: `mdp/env_random.py`), which run their
+rounds in lockstep (a barrier before each timed phase): env steps/s are the total over the slowest process's
+time, the limit the same for the K concurrent replays — the machine's physics limit on K cores."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+
+import numpy as np
+import torch
+
+from legged_lbc.config import load_config
+from legged_lbc.env import LeggedEnv
+from legged_lbc.learning.training import TrainConfig
+from legged_lbc.mdp.env_random import global_env_offset
+
+
+def _policy_fn(env: LeggedEnv, policy_path: str | None):
+    if policy_path is None:
+        return lambda obs: torch.zeros(env.num_envs, env.num_actions)  # FTG stepping in place
+    from legged_lbc.learning.policy import load_policy
+
+    return load_policy(policy_path, env)
+
+
+def _config(opts: dict, num_envs: int, threads: int) -> TrainConfig:
+    overrides = [f"env.num_envs={num_envs}", f"env.num_threads={threads}"] + list(opts["overrides"])
+    if opts["terrain"] != "flat":
+        overrides.append(f"env.terrain={opts['terrain']}")
+    return load_config(TrainConfig, opts["config"], overrides)
+
+
+def _timed_rounds(env: LeggedEnv, opts: dict, sync=lambda: None) -> list[tuple[float, float, float]]:
+    """Per round: the env's time for `steps` policy steps (inference excluded), the bare replay's time, and the
+    share of envs whose replay ended where the env did (envs reset during the round differ)."""
+    act = _policy_fn(env, opts["policy"])
+    obs = env.get_observations()
+    for _ in range(opts["warmup"]):
+        obs, *_ = env.step(act(obs))
+    sim, rounds = env.sim, []
+    for _ in range(opts["rounds"]):
+        initial, initial_ws = sim.state.copy(), sim.warmstart.copy()
+        sim.record, sim.record_s = [], 0.0
+        env_time = 0.0
+        sync()
+        with torch.inference_mode():
+            for _ in range(opts["steps"]):
+                a = act(obs)
+                t0 = time.perf_counter()
+                obs, *_ = env.step(a)
+                env_time += time.perf_counter() - t0
+        env_time -= sim.record_s   # the recording exists for the replay only
+        controls = np.stack(sim.record)  # (steps × substeps, N, nu + 6 nbody)
+        sim.record = None
+        sync()
+        t0 = time.perf_counter()
+        final = sim.replay(initial, initial_ws, controls)
+        limit_time = time.perf_counter() - t0
+        gap = np.abs(final[:, 1:1 + sim.model.nq] - sim.qpos).max(axis=1)
+        rounds.append((env_time, limit_time, float(np.mean(gap < 1e-6))))
+    return rounds
+
+
+def _worker(rank: int, opts: dict, num_envs: int, barrier, queue) -> None:
+    try:
+        with global_env_offset(rank * num_envs):
+            env = LeggedEnv(_config(opts, num_envs, 1).env)
+        queue.put((rank, _timed_rounds(env, opts, sync=lambda: barrier.wait(timeout=600))))
+        env.close()
+    except Exception as exc:   # reported by the parent as one line
+        barrier.abort()
+        queue.put((rank, f"{type(exc).__name__}: {exc}"))
+
+
+def bench_sim(opts: dict) -> dict:
+    """`opts`: num_envs, threads, terrain, steps, rounds, warmup, policy, config, overrides, processes."""
+    k = int(opts.get("processes", 1))
+    if k == 1:
+        cfg = _config(opts, opts["num_envs"], opts["threads"])
+        env = LeggedEnv(cfg.env)
+        per_round, threads = _timed_rounds(env, opts), env.sim.num_threads
+        env.close()
+    else:
+        ctx = mp.get_context("spawn")
+        barrier, queue = ctx.Barrier(k), ctx.Queue()
+        workers = [ctx.Process(target=_worker, args=(r, opts, opts["num_envs"] // k, barrier, queue)) for r in range(k)]
+        for w in workers:
+            w.start()
+        results = dict(queue.get() for _ in workers)
+        for w in workers:
+            w.join()
+        failed = [f"process {r}: {v}" for r, v in sorted(results.items()) if isinstance(v, str)]
+        if failed:
+            raise RuntimeError("; ".join(failed))
+        # lockstep rounds: each phase lasts as long as its slowest process
+        per_round = [(max(results[r][i][0] for r in range(k)), max(results[r][i][1] for r in range(k)),
+                      float(np.mean([results[r][i][2] for r in range(k)]))) for i in range(opts["rounds"])]
+        cfg, threads = _config(opts, opts["num_envs"], 1), 1
+    n_steps = opts["num_envs"] // k * k * opts["steps"]
+    ratios = [lim / e for e, lim, _ in per_round]
+    i = int(np.argsort(ratios)[len(ratios) // 2])  # the median round
+    env_time, limit_time, identical = per_round[i]
+    return {
+        "env_steps_per_s": n_steps / env_time,
+        "physics_limit_steps_per_s": n_steps / limit_time,
+        "ratio": ratios[i],
+        "num_envs": opts["num_envs"] // k * k,
+        "processes": k,
+        "threads": threads,
+        "substeps": cfg.env.decimation,
+        "policy_steps": opts["steps"],
+        "terrain": opts["terrain"],
+        "ratio_per_round": ratios,
+        "replay_match_share": identical,
+        "note": "median of alternating rounds; replay_match_share: envs whose bare replay ended within 1e-6 "
+                "of the env run (envs reset during the round differ)",
+    }
