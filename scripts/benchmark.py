@@ -170,10 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default=str(REPO_ROOT / "configs" / "teacher_flat.yaml"))
     p.add_argument("--json", help="also write the result here")
     p.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
-    w = sub.add_parser("walk", help="wall time to the walking criterion, training from scratch")
+    w = sub.add_parser("walk", help="wall time to the walking criterion, training from scratch (or --init-from)")
     w.add_argument("--time-limit-min", type=float, default=20.0)
     w.add_argument("--config", default=str(REPO_ROOT / "configs" / "teacher_flat.yaml"))
     w.add_argument("--eval-every", type=int, default=10, help="iterations between walking checks")
+    w.add_argument("--init-from", metavar="CKPT", help="fine-tune this teacher checkpoint (default: from scratch)")
     w.add_argument("--run-dir", help="keep the run's checkpoints and TensorBoard logs here (default: a temp dir)")
     w.add_argument("--json", help="also write the result here")
     w.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
@@ -282,6 +283,9 @@ def main(argv: list[str] | None = None) -> int:
         out = bench_inference(args, i)
     else:
         from legged_lbc.eval.walk_benchmark import bench_walk
+
+        if args.init_from and not Path(args.init_from).is_file():
+            w.error(f"--init-from '{args.init_from}' does not exist")
 
         out = bench_walk(args)
     print(json.dumps(out, indent=2))

@@ -1,5 +1,6 @@
-"""`benchmark.py walk`: train a flat-ground teacher from scratch with a fixed seed and report the wall
-time at which the walking criterion is first met (evaluation time excluded from the training clock)."""
+"""`benchmark.py walk`: train a flat-ground teacher with a fixed seed, from scratch or fine-tuned from a checkpoint
+(`--init-from`, e.g. a teacher trained with another drive), and report the wall time at which the walking criterion
+is first met (evaluation time excluded from the training clock)."""
 
 from __future__ import annotations
 
@@ -61,7 +62,8 @@ def bench_walk(args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(getattr(args, "run_dir", None) or tmp)
         try:
-            train(cfg, run_dir, on_iteration=on_iteration, runner_holder=holder)
+            train(cfg, run_dir, on_iteration=on_iteration, runner_holder=holder,
+                  init_from=getattr(args, "init_from", None))
         except _Walked:
             pass
     per_it = train_stats[1:] or train_stats  # the first iteration includes start-up
@@ -74,6 +76,7 @@ def bench_walk(args: argparse.Namespace) -> dict:
         "learn_s_per_iteration": float(np.mean([s["learn_s"] for s in per_it])),
         "eval_s_total": eval_s,
         "seed": cfg.seed,
+        "init_from": getattr(args, "init_from", None),
         "num_envs": cfg.env.num_envs,
         "evaluations": history,
     })
