@@ -106,6 +106,7 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     checkpoint had cost, and the time spent after it before the interruption is reported as `lost_train_s`."""
     cfg = load_config(TrainConfig, args.config, ["max_iterations=1000000"] + list(args.overrides))
     rows = select_rows(args.rows)
+    commit = git_commit()   # the code this process runs (HEAD may move while it trains)
     limit_s = args.time_limit_h * 3600.0
     steps_per_it = cfg.num_steps_per_env * cfg.env.num_envs
     holder: dict = {}
@@ -201,7 +202,7 @@ def bench_teacher(args: argparse.Namespace) -> dict:
         "eval_s_total": sum(e["eval_s"] for e in evaluations + confirmations), "wall_s": wall_s,
         "env_steps_per_s": iterations * steps_per_it / max(train_s, 1e-9),
         "env_steps_per_s_during_collection": float(np.mean([s["env_steps_per_s"] for s in per_it])) if per_it else None,
-        "cpu": cpu_name(), "commit": git_commit(), "config": str(args.config), "overrides": list(args.overrides),
+        "cpu": cpu_name(), "commit": commit, "config": str(args.config), "overrides": list(args.overrides),
         "init_from": str(args.init_from) if args.init_from else None, "seed": cfg.seed,
         "num_envs": cfg.env.num_envs, "num_steps_per_env": cfg.num_steps_per_env, "symmetry": cfg.ppo.symmetry,
         "episodes": args.episodes, "confirm_episodes": args.confirm_episodes, "seconds": args.seconds,
