@@ -37,7 +37,7 @@ from legged_lbc.sim.batched import BatchedSim
 from legged_lbc.sim.legs import LEGS
 from legged_lbc.sim.math3d import yaw_of, yaw_quat
 from legged_lbc.sim.state import RobotState
-from legged_lbc.terrain import height_at, load_curriculum_config
+from legged_lbc.terrain import load_curriculum_config
 
 
 def env_terrain_stage(cfg: EnvConfig) -> FlatStage | TerrainStage:
@@ -229,11 +229,8 @@ class LeggedEnv(VecEnv):
         c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         fx, fy = feet_b[:, :, 0], feet_b[:, :, 1]
         centre = np.stack([xy[:, None, 0] + c * fx - s * fy, xy[:, None, 1] + s * fx + c * fy], axis=-1)   # (n, 4, 2)
-        rim = np.array([[0.0, 0.0], [r, 0.0], [-r, 0.0], [0.0, r], [0.0, -r]])
-        pts = (centre[:, :, None] + rim).reshape(len(env_ids), -1, 2)
-        q = self.terrain_stage.query
-        ground = height_at(q.heights[env_ids], q.cell_size[env_ids], q.origin[env_ids], pts).reshape(len(env_ids), -1, 5)
-        return (ground.max(axis=2) - feet_b[:, :, 2]).max(axis=1) + self.robot.foot_clearance
+        ground = self.terrain_stage.query.ground_under(env_ids, centre, r)
+        return (ground - feet_b[:, :, 2]).max(axis=1) + self.robot.foot_clearance
 
     def reset_envs(self, env_ids: np.ndarray) -> None:
         """Start new episodes in `env_ids` from randomized standing states."""

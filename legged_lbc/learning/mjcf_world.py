@@ -54,7 +54,6 @@ from legged_lbc.mdp.rewards import RewardTerms
 from legged_lbc.sim.batched import BatchedSim
 from legged_lbc.sim.kinematics import LegKinematics
 from legged_lbc.sim.robot import Robot, build_spec, load_robot, load_robot_config
-from legged_lbc.terrain import height_at
 
 MAX_NATIVE_SUBSTEPS = 16
 """The compiled actuator net logs at most this many physics steps per call (`actuators/native_net.py`); beyond
@@ -233,11 +232,7 @@ class MjcfWorldEnv(EstimateRewardEnv):
             d.qpos[:] = row
             mujoco.mj_kinematics(r.model, d)
             centre[k] = d.geom_xpos[r.foot_geoms]
-        rim = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-        pts = centre[:, :, None, :2] + r.foot_radius[None, :, None, None] * rim              # (n, 4, 5, 2)
-        tq = self.terrain_stage.query
-        ground = height_at(tq.heights[ids], tq.cell_size[ids], tq.origin[ids], pts.reshape(len(ids), -1, 2))
-        ground = ground.reshape(len(ids), r.num_feet, -1).max(axis=2)
+        ground = self.terrain_stage.query.ground_under(ids, centre[:, :, :2], r.foot_radius)
         return np.maximum((ground + drop - (centre[..., 2] - r.foot_radius)).max(axis=1), 0.0)
 
     def _read_state(self) -> None:

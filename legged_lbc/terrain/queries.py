@@ -169,6 +169,15 @@ class HeightfieldTerrain:
     def normal_at(self, xy: np.ndarray) -> np.ndarray:
         return normal_at(self.heights, self.cell_size, self.origin, xy)
 
+    def ground_under(self, env_ids: np.ndarray, centres: np.ndarray, radius: np.ndarray | float) -> np.ndarray:
+        """(n, F) the highest ground of envs `env_ids` under F discs: centres (n, F, 2), radii `radius` (F,) or a
+        scalar; sampled at each centre and four rim points (the spawn check of a foot sphere)."""
+        rim = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        r = np.broadcast_to(np.asarray(radius, dtype=float), centres.shape[1:2])
+        pts = (centres[:, :, None] + r[None, :, None, None] * rim).reshape(len(env_ids), -1, 2)
+        ground = height_at(self.heights[env_ids], self.cell_size[env_ids], self.origin[env_ids], pts)
+        return ground.reshape(len(env_ids), centres.shape[1], -1).max(axis=2)
+
 
 class TerrainQuery(Protocol):
     """Vectorized terrain lookups for all envs (each env may own its own tile)."""
