@@ -39,9 +39,11 @@ def _config(opts: dict, num_envs: int, threads: int) -> TrainConfig:
     return load_config(TrainConfig, opts["config"], overrides)
 
 
-def _timed_rounds(env: LeggedEnv, opts: dict, sync=lambda: None) -> list[tuple[float, float, float]]:
-    """Per round: the env's time for `steps` policy steps (inference excluded), the bare replay's time, and the
-    share of envs whose replay ended where the env did (envs reset during the round differ)."""
+def _timed_rounds(env: LeggedEnv, opts: dict, sync=lambda: None) -> list[tuple[float, float, float, float]]:
+    """Per round: the env's time for `steps` policy steps (inference excluded), the bare replay's time, the
+    share of envs whose replay ended where the env did (envs reset during the round differ), and the part of
+    the env's time spent inside its rollout calls (physics, step callback, thread hand-offs; the rest is the
+    Python around them)."""
     act = _policy_fn(env, opts["policy"])
     obs = env.get_observations()
     for _ in range(opts["warmup"]):
@@ -49,7 +51,7 @@ def _timed_rounds(env: LeggedEnv, opts: dict, sync=lambda: None) -> list[tuple[f
     sim, rounds = env.sim, []
     for _ in range(opts["rounds"]):
         initial, initial_ws = sim.state.copy(), sim.warmstart.copy()
-        sim.record, sim.record_s = [], 0.0
+        sim.record, sim.record_s, rollout_start = [], 0.0, sim.rollout_s
         env_time = 0.0
         sync()
         with torch.inference_mode():
@@ -59,6 +61,7 @@ def _timed_rounds(env: LeggedEnv, opts: dict, sync=lambda: None) -> list[tuple[f
                 obs, *_ = env.step(a)
                 env_time += time.perf_counter() - t0
         env_time -= sim.record_s   # the recording exists for the replay only
+        rollout_time = sim.rollout_s - rollout_start
         controls = np.stack(sim.record)  # (steps × substeps, N, nu + 6 nbody)
         sim.record = None
         sync()
@@ -66,7 +69,7 @@ def _timed_rounds(env: LeggedEnv, opts: dict, sync=lambda: None) -> list[tuple[f
         final = sim.replay(initial, initial_ws, controls)
         limit_time = time.perf_counter() - t0
         gap = np.abs(final[:, 1:1 + sim.model.nq] - sim.qpos).max(axis=1)
-        rounds.append((env_time, limit_time, float(np.mean(gap < 1e-6))))
+        rounds.append((env_time, limit_time, float(np.mean(gap < 1e-6)), rollout_time))
     return rounds
 
 
@@ -103,12 +106,13 @@ def bench_sim(opts: dict) -> dict:
             raise RuntimeError("; ".join(failed))
         # lockstep rounds: each phase lasts as long as its slowest process
         per_round = [(max(results[r][i][0] for r in range(k)), max(results[r][i][1] for r in range(k)),
-                      float(np.mean([results[r][i][2] for r in range(k)]))) for i in range(opts["rounds"])]
+                      float(np.mean([results[r][i][2] for r in range(k)])),
+                      float(np.mean([results[r][i][3] for r in range(k)]))) for i in range(opts["rounds"])]
         cfg, threads = _config(opts, opts["num_envs"], 1), 1
     n_steps = opts["num_envs"] // k * k * opts["steps"]
-    ratios = [lim / e for e, lim, _ in per_round]
+    ratios = [lim / e for e, lim, _, _ in per_round]
     i = int(np.argsort(ratios)[len(ratios) // 2])  # the median round
-    env_time, limit_time, identical = per_round[i]
+    env_time, limit_time, identical, rollout_time = per_round[i]
     return {
         "env_steps_per_s": n_steps / env_time,
         "physics_limit_steps_per_s": n_steps / limit_time,
@@ -120,6 +124,11 @@ def bench_sim(opts: dict) -> dict:
         "policy_steps": opts["steps"],
         "terrain": opts["terrain"],
         "ratio_per_round": ratios,
+        # where the env's time goes (median round, per policy step): the physics limit, what the rollout calls
+        # add to it (step callback such as the actuator net, per-call hand-offs), and the Python around them
+        "ms_per_step": {"physics_limit": 1e3 * limit_time / opts["steps"],
+                        "rollout_calls_over_limit": 1e3 * (rollout_time - limit_time) / opts["steps"],
+                        "python": 1e3 * (env_time - rollout_time) / opts["steps"]},
         "replay_match_share": identical,
         "note": "median of alternating rounds; replay_match_share: envs whose bare replay ended within 1e-6 "
                 "of the env run (envs reset during the round differ)",

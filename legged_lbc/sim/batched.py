@@ -90,6 +90,8 @@ class BatchedSim:
         replay); with a callback, ctrl holds what it applied and userdata is zero, so a replay is bare physics."""
         self.record_s = 0.0
         """Seconds spent copying into `record` (the benchmark subtracts it: training never records)."""
+        self.rollout_s = 0.0
+        """Seconds spent inside `rollout` calls (physics and any step callback, without the GIL), cumulative."""
         self.keep_substeps = False
         """If True, `substep_states` holds every physics step's state (N, substeps, nstate) of the last step call
         (observation delay reads it)."""
@@ -121,9 +123,11 @@ class BatchedSim:
         control[:, :, ud:] = 0.0 if self.callback is None else self.callback.userdata[:, None]
         if self.callback is not None:
             self.callback.begin()
+        t0 = time.perf_counter()
         self._rollout.rollout(self.models, self._scratch, self.state, control, control_spec=CONTROL_SPEC,
                               skip_checks=True, nstep=nstep, initial_warmstart=self.warmstart, state=states,
                               sensordata=sens)
+        self.rollout_s += time.perf_counter() - t0
         before = states[:, -2, self._qvel_cols] if nstep > 1 else self.qvel
         self.warmstart[:] = (states[:, -1, self._qvel_cols] - before) / self.model.opt.timestep
         self.state[:] = states[:, -1]
