@@ -1,11 +1,18 @@
-"""The whole pipeline in one run folder: flat teacher → rough teacher → DAgger student → ONNX export →
-evaluation report → video (`scripts/pipeline.py`, `make train`).
+"""The whole pipeline in one run folder: flat teacher (ideal PD joints, then fine-tuned onto the actuator net)
+→ rough teacher (and its ONNX export) → DAgger student → ONNX export → evaluation report → video
+(`scripts/pipeline.py`, `make train`).
 
 Each stage is a script run in a subprocess with its log in `<run>/logs/<stage>.log`. A stage whose output
 exists is skipped; an interrupted training stage resumes from its last checkpoint; a failed stage stops the
 pipeline naming its log. `FROM=<stage>` takes that stage's output (and the ones before it) from the shipped
 artifacts in `export/anymal_c/` instead of training them. Presets scale the stages (`quick`: toy scale, to
-check an install or a change end to end in minutes; its policies need not walk).
+check an install or a change end to end in minutes; its policies need not walk). `<run>/pipeline.json` holds
+each stage's status and wall time, and the run's provenance (commit, CPU, preset, processes).
+
+The flat teacher is bootstrapped with ideal PD joints (through the actuator net from scratch it does not learn
+to track: docs/design.md §6) and then fine-tuned on flat ground through the net, so the rough stage starts
+from a teacher that walks on the drive it trains with (docs/design.md §7: started from the PD teacher, the
+rough stage spent its first 0.6 h relearning to walk).
 """
 
 from __future__ import annotations
@@ -30,23 +37,34 @@ class Stage:
     output: str
     """File in the run folder that marks the stage as done."""
     shipped: str | None = None
-    """The shipped artifact `FROM=` may use instead (under export/anymal_c/)."""
+    """The shipped artifact `FROM=` uses instead (under export/anymal_c/); a stage before FROM without one is
+    skipped (the PD bootstrap of the shipped flat teacher)."""
 
 
 STAGES = (
+    Stage("flat_teacher_pd", "flat_teacher_pd.pt"),
     Stage("flat_teacher", "flat_teacher.pt", "teacher_flat.pt"),
     Stage("rough_teacher", "rough_teacher.pt", "teacher_rough.pt"),
+    Stage("teacher_onnx", "teacher_rough.onnx", "teacher_rough.onnx"),
     Stage("student", "student.pt", "student.pt"),
     Stage("onnx", "student.onnx"),
     Stage("report", "report/report.md"),
     Stage("video", "student.mp4"),
 )
 STAGE_NAMES = [s.name for s in STAGES]
-FROM_CHOICES = [s.name for s in STAGES if s.shipped]
+TRAINING_STAGES = ("flat_teacher_pd", "flat_teacher", "rough_teacher", "student")
+FROM_CHOICES = [s.name for s in STAGES if s.shipped and s.name in TRAINING_STAGES]
+ACTUATOR_NET = ["env.actuator.type=net", "env.actuator.path=export/anymal_c/actuators/sea_fit.pt"]
+TEACHER_STAGES = {   # stage → (config, the stage output it starts from, overrides)
+    "flat_teacher_pd": ("teacher_flat.yaml", None, []),
+    "flat_teacher": ("teacher_flat.yaml", "flat_teacher_pd.pt", ACTUATOR_NET),
+    "rough_teacher": ("teacher_rough.yaml", "flat_teacher.pt", []),
+}
 
 
 @dataclass
 class Preset:
+    flat_teacher_pd: list[str] = field(default_factory=list)
     flat_teacher: list[str] = field(default_factory=list)
     rough_teacher: list[str] = field(default_factory=list)
     student: list[str] = field(default_factory=list)
@@ -57,7 +75,8 @@ class Preset:
 PRESETS = {
     "default": Preset(),
     "quick": Preset(
-        flat_teacher=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
+        flat_teacher_pd=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
+        flat_teacher=["env.num_envs=32", "max_iterations=4", "save_interval=2", "num_steps_per_env=12"],
         rough_teacher=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
         student=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
         suite="configs/eval_suite_quick.yaml", video=["--seconds", "5"]),
@@ -89,13 +108,15 @@ def stage_command(stage: str, run: Path, preset: Preset, nproc: int = 1) -> list
     """The command that (re)runs `stage` in `run`; training stages resume where their folder has checkpoints
     and run as `nproc` data-parallel processes (torchrun; env.num_envs per process) when nproc > 1."""
     train_dir = run / stage
-    if stage in ("flat_teacher", "rough_teacher"):
+    if stage in TEACHER_STAGES:
+        cfg, start, overrides = TEACHER_STAGES[stage]
         if _latest(train_dir) is not None:
-            return _train("train_teacher.py", nproc, "--resume", str(train_dir), *getattr(preset, stage))
-        cfg = "teacher_flat.yaml" if stage == "flat_teacher" else "teacher_rough.yaml"
-        init = [] if stage == "flat_teacher" else ["--init-from", str(run / "flat_teacher.pt")]
+            return _train("train_teacher.py", nproc, "--resume", str(train_dir), *overrides, *getattr(preset, stage))
+        init = [] if start is None else ["--init-from", str(run / start)]
         return _train("train_teacher.py", nproc, "--config", str(REPO_ROOT / "configs" / cfg), "--run-dir",
-                      str(train_dir), *init, *getattr(preset, stage))
+                      str(train_dir), *init, *overrides, *getattr(preset, stage))
+    if stage == "teacher_onnx":
+        return _py("export_onnx.py", "--policy", str(run / "rough_teacher.pt"), "--out", str(run / "teacher_rough.onnx"))
     if stage == "student":
         if _latest(train_dir) is not None:
             return _train("train_student.py", nproc, "--resume", str(train_dir), *preset.student)
@@ -123,10 +144,26 @@ def _finish_training(stage: str, run: Path) -> None:
     save_checkpoint(data, run / f"{stage}.pt")
 
 
+def _write_status(path: Path, provenance: dict, stages: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"provenance": provenance, "stages": stages}, indent=2))
+    tmp.replace(path)
+
+
+def read_status(run: Path) -> tuple[dict, dict]:
+    """(provenance, {stage: status}) of the run folder's pipeline.json (empty if it has none)."""
+    path = run / "pipeline.json"
+    if not path.exists():
+        return {}, {}
+    data = json.loads(path.read_text())
+    return data.get("provenance", {}), data.get("stages", {})
+
+
 def run_pipeline(run: Path, preset_name: str = "default", start_from: str | None = None,
                  stop_after: str | None = None, nproc: int = 1) -> dict:
     """Run (or continue) the pipeline in `run`; returns {stage: {"status", "seconds", "log"}} (also written to
-    `<run>/pipeline.json`). `nproc` > 1: the training stages as that many torchrun processes."""
+    `<run>/pipeline.json` with the run's provenance: the commit and CPU of each session that ran a stage, the
+    preset and processes). `nproc` > 1: the training stages as that many torchrun processes."""
     if preset_name not in PRESETS:
         raise ConfigError(f"unknown PRESET '{preset_name}'; valid: {list(PRESETS)}")
     if start_from is not None and start_from not in FROM_CHOICES:
@@ -141,14 +178,23 @@ def run_pipeline(run: Path, preset_name: str = "default", start_from: str | None
     run.mkdir(parents=True, exist_ok=True)
     (run / "logs").mkdir(exist_ok=True)
     status_path = run / "pipeline.json"
-    status = json.loads(status_path.read_text()) if status_path.exists() else {}
+    from legged_lbc.provenance import cpu_name, git_commit
+
+    provenance, status = read_status(run)
+    session = {"commit": git_commit(), "cpu": cpu_name(), "preset": preset_name, "nproc": nproc,
+               "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    provenance.setdefault("sessions", []).append(session)
     if start_from is not None:   # the shipped artifacts up to and including FROM stand in for training
         for s in STAGES[:STAGE_NAMES.index(start_from) + 1]:
-            if not (run / s.output).exists():
+            if s.shipped is None:
+                status.setdefault(s.name, {"status": f"skipped (FROM={start_from})", "seconds": 0.0})
+            elif not (run / s.output).exists():
                 shutil.copyfile(SHIPPED / s.shipped, run / s.output)
                 status[s.name] = {"status": f"shipped ({s.shipped})", "seconds": 0.0}
     for s in STAGES:
-        if (run / s.output).exists():
+        if status.get(s.name, {}).get("status", "").startswith("skipped"):
+            print(f"[{s.name}] {status[s.name]['status']}", flush=True)
+        elif (run / s.output).exists():
             status.setdefault(s.name, {"status": "done", "seconds": 0.0})
             print(f"[{s.name}] done: {run / s.output}", flush=True)
         else:
@@ -163,14 +209,15 @@ def run_pipeline(run: Path, preset_name: str = "default", start_from: str | None
             seconds = status.get(s.name, {}).get("seconds", 0.0) + time.time() - t0
             if code != 0:
                 status[s.name] = {"status": f"failed (exit {code})", "seconds": seconds, "log": str(log)}
-                status_path.write_text(json.dumps(status, indent=2))
+                _write_status(status_path, provenance, status)
                 raise RuntimeError(f"stage '{s.name}' failed (exit {code}); see its log {log}")
-            if s.name in ("flat_teacher", "rough_teacher", "student"):
+            if s.name in TRAINING_STAGES:
                 _finish_training(s.name, run)
-            status[s.name] = {"status": "done", "seconds": seconds, "log": str(log)}
-            status_path.write_text(json.dumps(status, indent=2))
+            status[s.name] = {"status": "done", "seconds": seconds, "log": str(log), "commit": session["commit"],
+                              "cpu": session["cpu"]}
+            _write_status(status_path, provenance, status)
             print(f"[{s.name}] done in {seconds:.0f} s", flush=True)
         if s.name == stop_after:
             break
-    status_path.write_text(json.dumps(status, indent=2))
+    _write_status(status_path, provenance, status)
     return status

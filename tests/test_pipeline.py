@@ -37,15 +37,24 @@ def test_sigkill_in_the_student_stage_then_rerun_finishes_without_redoing_the_te
                            capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-2000:]
     assert "[flat_teacher] done" in rerun.stdout and "[rough_teacher] done" in rerun.stdout
-    for teacher in ("flat_teacher", "rough_teacher"):     # trained once: one command in each teacher's log
+    for teacher in ("flat_teacher_pd", "flat_teacher", "rough_teacher"):   # trained once: one command each
         assert (run / "logs" / f"{teacher}.log").read_text().count("$ ") == 1
+    # the PD bootstrap, then the flat teacher fine-tuned onto the actuator net, which the rough stage starts from
+    flat_cmd = (run / "logs" / "flat_teacher.log").read_text().splitlines()[0]
+    assert "env.actuator.type=net" in flat_cmd and "flat_teacher_pd.pt" in flat_cmd
+    assert "env.actuator.type" not in (run / "logs" / "flat_teacher_pd.log").read_text().splitlines()[0]
     student_log = (run / "logs" / "student.log").read_text()
     assert student_log.count("$ ") == 2 and "--resume" in student_log and "resumed from" in student_log
-    for output in ("student.pt", "student.onnx", "report/report.md", "report/report.json", "student.mp4"):
+    for output in ("teacher_rough.onnx", "student.pt", "student.onnx", "report/report.md", "report/report.json",
+                   "student.mp4"):
         assert (run / output).stat().st_size > 0, output
-    status = json.loads((run / "pipeline.json").read_text())
+    recorded = json.loads((run / "pipeline.json").read_text())
+    status = recorded["stages"]
     assert all(s["status"] == "done" for s in status.values()) and list(status) == [
-        "flat_teacher", "rough_teacher", "student", "onnx", "report", "video"]
+        "flat_teacher_pd", "flat_teacher", "rough_teacher", "teacher_onnx", "student", "onnx", "report", "video"]
+    sessions = recorded["provenance"]["sessions"]     # one per invocation: the killed one and the rerun
+    assert len(sessions) == 2 and all(len(x["commit"]) == 40 and x["cpu"] and x["preset"] == "quick" for x in sessions)
+    assert all(s["commit"] == sessions[0]["commit"] for s in status.values())
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -64,4 +73,6 @@ def test_unknown_preset_or_from_is_refused_listing_the_valid_ones(tmp_path, kwar
 def test_from_a_shipped_stage_copies_it_and_stops_where_asked(tmp_path):
     status = run_pipeline(tmp_path / "run", "quick", start_from="student", stop_after="onnx")
     assert status["student"]["status"].startswith("shipped") and status["onnx"]["status"] == "done"
+    assert status["flat_teacher_pd"]["status"] == "skipped (FROM=student)"
+    assert status["teacher_onnx"]["status"] == "shipped (teacher_rough.onnx)"
     assert (tmp_path / "run" / "student.onnx").exists() and not (tmp_path / "run" / "flat_teacher").exists()
