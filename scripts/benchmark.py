@@ -13,6 +13,9 @@
   teacher    fine-tune the rough teacher under a wall-time limit, evaluating the acceptance rows every K iterations
              (evaluation excluded from the clock; confirmed at 64 episodes on another seed once all hold): the wall
              time and env steps at which they held, steps/s, the CPU, a success-vs-wall-time plot.
+  teacher-compare  teacher benchmark runs side by side at equal wall time and equal env steps (a markdown table
+             of every acceptance row, ✓ where it holds, and one plot panel per row); a run's --lineage (training
+             before it, e.g. the flat teacher's fine-tune onto the actuator net) counts toward its clock and steps.
   symmetry   how far a teacher is from a mirror-symmetric policy on a short rollout of its own training env:
              |pi(mirror o) - mirror pi(o)| / |pi(o)| per mirror (legged_lbc/learning/symmetry.py).
   inference  per-step latency of an exported ONNX policy on one thread: the network alone (onnxruntime), the
@@ -25,6 +28,8 @@ Examples:
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
   python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \
       --run-dir runs/bench_teacher --json teacher.json --plot teacher.png
+  python scripts/benchmark.py teacher-compare --run base=runs/bt_base.json --run c1=runs/bt_c1 \
+      --lineage c1=943,6.1e6 --at-h 1,2 --at-steps 15e6,25e6 --plot compare.png
   python scripts/benchmark.py symmetry --policy export/anymal_c/teacher_flat.pt --json symmetry.json
   python scripts/benchmark.py distributed --num-envs 256 --iterations 8 --rounds 2 --json dist.json
   python scripts/benchmark.py inference --policy export/anymal_c/teacher_rough.onnx --json inference.json
@@ -153,6 +158,50 @@ def bench_inference(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     return out
 
 
+def _labelled(values: list[str], flag: str, parser: argparse.ArgumentParser) -> dict[str, str]:
+    out = {}
+    for v in values:
+        label, sep, rest = v.partition("=")
+        if not sep or not label or not rest:
+            parser.error(f"{flag} '{v}': expected LABEL=VALUE")
+        out[label] = rest
+    return out
+
+
+def _floats(text: str, flag: str, parser: argparse.ArgumentParser) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        parser.error(f"{flag} '{text}': expected comma-separated numbers")
+
+
+def teacher_compare(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from legged_lbc.config import ConfigError
+    from legged_lbc.eval.teacher_compare import compare_table, load_run, plot_compare
+
+    paths = _labelled(args.run, "--run", parser)
+    lineage = _labelled(args.lineage, "--lineage", parser)
+    unknown = sorted(set(lineage) - set(paths))
+    if unknown:
+        parser.error(f"--lineage for unknown run label(s) {unknown}; runs: {sorted(paths)}")
+    runs = []
+    for label, path in paths.items():
+        cost = _floats(lineage.get(label, "0,0"), "--lineage", parser)
+        if len(cost) != 2 or min(cost) < 0:
+            parser.error(f"--lineage {label}: expected SECONDS,ENV_STEPS (both >= 0)")
+        try:
+            runs.append(load_run(label, path, *cost))
+        except ConfigError as exc:
+            parser.error(str(exc))
+    table = compare_table(runs, _floats(args.at_h, "--at-h", parser), _floats(args.at_steps, "--at-steps", parser))
+    print(table)
+    if args.out:
+        Path(args.out).write_text(table + "\n")
+    if args.plot:
+        print(f"plot: {plot_compare(runs, args.plot)}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -196,6 +245,15 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--plot", help="write the success-vs-wall-time plot here (PNG)")
     t.add_argument("--json", help="also write the result here")
     t.add_argument("overrides", nargs="*", help="config overrides key.sub=value (e.g. ppo.symmetry=lr)")
+    c = sub.add_parser("teacher-compare", help="teacher benchmark runs side by side at equal wall time / env steps")
+    c.add_argument("--run", action="append", required=True, metavar="LABEL=PATH",
+                   help="a report of `benchmark.py teacher --json`, or the --run-dir of a run in progress (repeatable)")
+    c.add_argument("--lineage", action="append", default=[], metavar="LABEL=SECONDS,ENV_STEPS",
+                   help="training before that run that counts toward its cost (e.g. the flat fine-tune on the net)")
+    c.add_argument("--at-h", default="0.5,1,1.5,2", help="wall times [h] to compare at, comma-separated")
+    c.add_argument("--at-steps", default="", help="env step counts to compare at, comma-separated (e.g. 15e6,25e6)")
+    c.add_argument("--plot", help="write the success-vs-wall-time panels here (PNG)")
+    c.add_argument("--out", help="also write the markdown table here")
     y = sub.add_parser("symmetry", help="how far a teacher is from a mirror-symmetric policy")
     y.add_argument("--policy", required=True, help="a teacher checkpoint (.pt)")
     y.add_argument("--mode", default="lr_fb", help="lr or lr_fb (the front-back copy is refused on stairs)")
@@ -259,6 +317,8 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as exc:
             t.error(str(exc))
         out = bench_teacher(args)
+    elif args.cmd == "teacher-compare":
+        return teacher_compare(args, c)
     elif args.cmd == "symmetry":
         out = bench_symmetry(args)
     elif args.cmd == "distributed":

@@ -126,3 +126,42 @@ def test_an_interrupted_run_resumes_with_its_clock_and_checks(tmp_path, monkeypa
     assert r["wall_s_to_accept"] > before["evaluations"][2]["train_wall_s"] and r["lost_train_s"] >= 0.0
     with pytest.raises(SystemExit):
         main(["teacher", "--time-limit-h", "1", "--resume", "--run-dir", str(tmp_path / "none")])
+
+
+def _report(checks: list[tuple[float, float, float]]) -> dict:
+    """A teacher report with one row: (train_wall_s, env_steps, success) per check; holds at success ≥ 0.9."""
+    return {"evaluations": [
+        {"train_wall_s": t, "env_steps": n, "results": [
+            {"row": "stairs 0.12 up", "protocol": "nominal", "threshold": 0.9, "success_rate": s, "holds": s >= 0.9,
+             "metrics": {}}]} for t, n, s in checks]}
+
+
+def test_compare_picks_each_runs_last_check_by_time_and_steps_with_its_lineage(tmp_path, capsys):
+    a, b = tmp_path / "a.json", tmp_path / "b"
+    a.write_text(json.dumps(_report([(1800, 5e6, 0.1), (3600, 10e6, 0.5), (7200, 20e6, 0.8)])))
+    b.mkdir()   # a run in progress: its benchmark_state.json; 1000 s and 2 M steps of lineage before it
+    (b / "benchmark_state.json").write_text(json.dumps(_report([(1700, 4e6, 0.3), (2700, 8e6, 0.95)])))
+    out = tmp_path / "cmp.md"
+    assert script_main("benchmark")(["teacher-compare", "--run", f"A={a}", "--run", f"B={b}", "--lineage",
+                                     "B=1000,2e6", "--at-h", "1,2", "--at-steps", "10e6", "--plot",
+                                     str(tmp_path / "c.png"), "--out", str(out)]) == 0
+    line = next(x for x in out.read_text().splitlines() if x.startswith("| stairs"))
+    # A @1 h: 0.50; B @1 h: its check at 1700 + 1000 s (0.30); A @2 h: 0.80; B never reached 2 h: —;
+    # A @10 M: 0.50; B @10 M: the check at 8 M + 2 M steps (0.95, holds)
+    assert line == "| stairs 0.12 up (nominal) | 0.50 | 0.30 | 0.80 | — | 0.50 | 0.95✓ |"
+    assert (tmp_path / "c.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--run", "A=/nonexistent.json"], "run 'A': /nonexistent.json is neither a teacher benchmark report"),
+    (["--run", "A"], "--run 'A': expected LABEL=VALUE"),
+    (["--run", "A={a}", "--lineage", "B=1,2"], "--lineage for unknown run label(s) ['B']"),
+    (["--run", "A={a}", "--lineage", "A=1"], "--lineage A: expected SECONDS,ENV_STEPS"),
+])
+def test_compare_refuses_bad_input_with_one_line(tmp_path, capsys, args, message):
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps(_report([(100, 1e5, 0.5)])))
+    with pytest.raises(SystemExit) as exc:
+        script_main("benchmark")(["teacher-compare", *[x.format(a=a) for x in args]])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and message in err and "Traceback" not in err
