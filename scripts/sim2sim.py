@@ -23,6 +23,9 @@ Examples:
   python scripts/sim2sim.py --policy export/anymal_c/teacher_rough.onnx --mjcf ours \\
       --mjcf ../shared/reference/menagerie_anymal_c/anymal_c.xml --terrain stairs:step_height=0.12,step_width=0.3
   python scripts/sim2sim.py --policy student.onnx --mjcf robot.xml --command 0.6,0,0 --seconds 5
+  # an ablation: Menagerie with MuJoCo's default torsional and rolling foot friction, no joint damping
+  python scripts/sim2sim.py --policy export/anymal_c/student.onnx --mjcf MENAGERIE.xml --episodes 16 \\
+      --edit foot.friction=0.8,0.005,0.0001 --edit joint.damping=0 --edit joint.frictionloss=0
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from legged_lbc.config import ConfigError
 from legged_lbc.deploy.contract import ContractError
 from legged_lbc.eval.evaluation import parse_command
 from legged_lbc.eval.sim2sim import OURS, run_sim2sim
+from legged_lbc.eval.sim2sim_edits import parse_edits
 from legged_lbc.eval.sim2sim_spec import Sim2SimError
 from legged_lbc.mdp.terrain_stage import parse_terrain
 
@@ -54,6 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-heading-hold", action="store_true", help="on terrain, keep wz = 0 instead of "
                         "steering back to the start heading (stairs always steer)")
     parser.add_argument("--timestep", type=float, help="physics timestep of the other model (default: its own)")
+    parser.add_argument("--edit", action="append", default=[], metavar="KEY=VALUE",
+                        help="change the models' physics for an ablation (repeatable; every --mjcf gets them): "
+                        "foot.friction=S,T,R, foot.solimp=5 numbers|default, joint.damping=X, joint.frictionloss=X, "
+                        "joint.armature=X, option.cone=pyramidal|elliptic, option.impratio=X")
     parser.add_argument("--threads", type=int, help="physics threads (default: one per core)")
     parser.add_argument("--per-episode", action="store_true", help="include each episode's outcome in the JSON")
     parser.add_argument("--json", help="also write the metrics here")
@@ -68,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.episodes < 1 or args.seconds <= 0:
             raise ConfigError("--episodes must be >= 1 and --seconds > 0")
         command = parse_command(args.command)
+        edits = parse_edits(args.edit)
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))
     runs = []
@@ -75,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         try:
             r = run_sim2sim(args.policy, mjcf, args.terrain, args.episodes, args.seconds, args.seed, command,
-                            hold_heading=not args.no_heading_hold, timestep=args.timestep, num_threads=args.threads)
+                            hold_heading=not args.no_heading_hold, timestep=args.timestep, num_threads=args.threads,
+                            edits=edits)
         except (Sim2SimError, ContractError, ConfigError, FileNotFoundError) as exc:
             parser.error(str(exc))
         out = r.as_dict()

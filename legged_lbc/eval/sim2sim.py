@@ -49,6 +49,7 @@ from legged_lbc.deploy.contract import TEACHER
 from legged_lbc.deploy.runner import PolicyRunner
 from legged_lbc.env_config import CommandConfig, InitStateConfig
 from legged_lbc.eval.evaluation import COMMAND_PERIOD_S, EVAL_RANGES, PUSH_DURATION_S, EvalResult, evaluate
+from legged_lbc.eval.sim2sim_edits import apply_edits
 from legged_lbc.eval.sim2sim_model import ForeignRobot, load_foreign_robot, matrix_to_quat, quat_multiply
 from legged_lbc.eval.sim2sim_spec import Sim2SimError, build_foreign_spec, show_collision_geoms
 from legged_lbc.mdp.commands import CommandSampler
@@ -87,7 +88,7 @@ class Sim2SimEnv:
 
     def __init__(self, policy: str | Path, mjcf: str | Path | mujoco.MjSpec = OURS, num_envs: int = 1,
                  terrain: str = "flat", seed: int = 0, timestep: float | None = None, num_threads: int | None = None,
-                 edge_margin: float = 0.5) -> None:
+                 edge_margin: float = 0.5, edits: dict[str, str] | None = None) -> None:
         self.num_envs = n = int(num_envs)
         self.runner = PolicyRunner(policy, num_robots=n, seed=seed)
         meta = self.meta = self.runner.meta
@@ -101,6 +102,10 @@ class Sim2SimEnv:
         self.robot: ForeignRobot = load_foreign_robot(source, meta, self.terrain_stage, timestep)
         if self.ours:
             self.robot.info["mjcf"] = f"{OURS} (robots/{meta['robot']}.yaml)"
+        if edits:   # ablations of the other model's physics (eval/sim2sim_edits.py), before any env copies it
+            self.robot.info["edits"] = apply_edits(self.robot, edits)
+            self.robot.info["cone"] = "elliptic" if self.robot.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else "pyramidal"
+            self.robot.info["impratio"] = float(self.robot.model.opt.impratio)
         if self.terrain_stage.heightfield:
             self.terrain_stage.bind(self.robot.model)
         r = self.robot
@@ -291,12 +296,13 @@ def run_sim2sim(policy: str | Path, mjcf: str | Path | mujoco.MjSpec = OURS, ter
                 seconds: float = 10.0, seed: int = 0, command: tuple[float, float, float] | None = None,
                 hold_heading: bool = True, timestep: float | None = None, num_threads: int | None = None,
                 on_step: Callable[[Sim2SimEnv], None] | None = None, push: float = 0.0,
-                push_duration_s: float = PUSH_DURATION_S):
+                push_duration_s: float = PUSH_DURATION_S, edits: dict[str, str] | None = None):
     """Evaluate the ONNX `policy` in the model `mjcf` (a path, an MjSpec or OURS) for `episodes` robots × `seconds`,
     with evaluate.py's protocol (`terrain`: 'flat' or one spec TYPE[:key=value,...]; `command`: fixed vx, vy, wz;
-    `push`: a lateral force on the base for `push_duration_s` mid-episode [N]).
-    Returns a `Sim2SimResult` (an `EvalResult` with `model`: the other model's facts)."""
-    env = Sim2SimEnv(policy, mjcf, episodes, terrain, seed, timestep, num_threads)
+    `push`: a lateral force on the base for `push_duration_s` mid-episode [N]; `edits`: {KEY: VALUE} physics edits
+    of the model, `eval/sim2sim_edits.py`). Returns a `Sim2SimResult` (an `EvalResult` with `model`: the other
+    model's facts, the edits among them)."""
+    env = Sim2SimEnv(policy, mjcf, episodes, terrain, seed, timestep, num_threads, edits=edits)
     try:
         result = evaluate(env, env.policy(), seconds, command, on_step=on_step, hold_heading=hold_heading, push=push,
                           push_duration_s=push_duration_s)
