@@ -21,6 +21,7 @@ from legged_lbc.config import ConfigError, load_config
 from legged_lbc.env import LeggedEnv
 from legged_lbc.eval.compare import PROTOCOLS
 from legged_lbc.eval.evaluation import eval_env_config, evaluate
+from legged_lbc.eval.teacher_compare import save_plot
 from legged_lbc.files import write_atomic
 from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 from legged_lbc.provenance import cpu_name, git_commit
@@ -243,9 +244,4 @@ def plot_success(report: dict, path: str | Path) -> Path:
     ax.set_title(f"teacher benchmark: {report['num_envs']} envs, symmetry {report['symmetry']}, {report['cpu']}",
                  fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_plot(fig, path)

@@ -108,6 +108,13 @@ def plot_compare(runs: list[BenchmarkRun], path: str | Path) -> Path:
     for ax in axes[-1]:
         ax.set_xlabel("training wall time [h], lineage included", fontsize=8)
     axes[0][0].legend(fontsize=7)
+    return save_plot(fig, path)
+
+
+def save_plot(fig, path: str | Path) -> Path:
+    """Write a teacher benchmark figure as PNG (folders created) and close it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
