@@ -13,10 +13,10 @@ adds evaluations with nominal dynamics (evaluate.py --nominal) to the score.
 
 Examples:
   python scripts/average_checkpoints.py runs/a/model_2800.pt runs/b/model_1675.pt --out runs/b/soup.pt
-  python scripts/average_checkpoints.py export/anymal_c/teacher_rough.pt runs/b/model_{4625,4500,4375}.pt \
-      --greedy-terrain hills:amplitude=1.0,roughness=0.03,frequency=0.6 \
+  python scripts/average_checkpoints.py export/anymal_c/teacher_rough.pt runs/b/model_{4625,4500,4375}.pt \\
+      --greedy-terrain hills:amplitude=1.0,roughness=0.03,frequency=0.6 \\
       --greedy-terrain stairs:step_height=0.12,step_width=0.3,direction=up --greedy-episodes 96 --out soup.pt
-  python scripts/average_checkpoints.py BASE CANDIDATES... --greedy-nominal-terrain hills:amplitude=1.0 \
+  python scripts/average_checkpoints.py BASE CANDIDATES... --greedy-nominal-terrain hills:amplitude=1.0 \\
       --greedy-terrain hills:amplitude=1.0 --greedy-terrain flat --out soup.pt
 """
 

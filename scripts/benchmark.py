@@ -26,14 +26,14 @@ Examples:
   python scripts/benchmark.py sim --num-envs 256 --json bench.json
   python scripts/benchmark.py sim --num-envs 256 --processes 2 --terrain rough --config configs/teacher_rough.yaml
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
-  python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \
+  python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \\
       --run-dir runs/bench_teacher --json teacher.json --plot teacher.png
-  python scripts/benchmark.py teacher-compare --run base=runs/bt_base.json --run c1=runs/bt_c1 \
+  python scripts/benchmark.py teacher-compare --run base=runs/bt_base.json --run c1=runs/bt_c1 \\
       --lineage c1=943,6.1e6 --at-h 1,2 --at-steps 15e6,25e6 --plot compare.png
   python scripts/benchmark.py symmetry --policy export/anymal_c/teacher_flat.pt --json symmetry.json
   python scripts/benchmark.py distributed --num-envs 256 --iterations 8 --rounds 2 --json dist.json
   python scripts/benchmark.py inference --policy export/anymal_c/teacher_rough.onnx --json inference.json
-  python scripts/benchmark.py rollout --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \
+  python scripts/benchmark.py rollout --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \\
       --train-iterations 5 --json rollout.json
 """
 

@@ -29,7 +29,7 @@ writes every cell's metrics), all policies on the same seeded episodes; --both-p
 with the training randomization and nominal.
 
 Examples:
-  python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \
+  python scripts/evaluate.py --policy export/anymal_c/teacher_rough.pt --policy export/anymal_c/student.pt \\
       --terrain stairs:step_height=0.12,step_width=0.3 --terrain flat --both-protocols --markdown table.md
   python scripts/evaluate.py --policy export/anymal_c/teacher_flat.pt --terrain flat --episodes 64 --seconds 10
   python scripts/evaluate.py --policy export/anymal_c/student.onnx --policy ftg --terrain flat
