@@ -25,8 +25,10 @@ env:
   # up and down have filters of their own: one filter over both directions averages an easy descent with a failed
   # climb into the desirable band, and climbing 0.12 m fell from 0.94 to 0 while its step height stayed ~0.14.
   # Two of the three hills filters keep the evaluated frequency 0.6: free, all three sat at 0.27-0.34 (the easy
-  # end) while amplitude rose, and hills 1.0 at frequency 0.6 stayed at 0.75 (docs/design.md §4.3).
-  terrain: curriculum:hills,stairs:direction=up,steps,hills:frequency=0.6,stairs:direction=down,flat,hills:frequency=0.6,stairs:direction=up
+  # end) while amplitude rose, and hills 1.0 at frequency 0.6 stayed at 0.75 (docs/design.md §4.3). The stairs-up
+  # filters keep the evaluated 0.3 m tread: free, one narrowed its treads to 0.21 m while its risers stayed at
+  # 0.05 m, and stairs 0.12 up ended at 12 % after 2 h (§4.3).
+  terrain: curriculum:hills,stairs:direction=up,step_width=0.3,steps,hills:frequency=0.6,stairs:direction=down,flat,hills:frequency=0.6,stairs:direction=up,step_width=0.3
   terrain_edge_margin: 0.5
   # overrides of terrains/curriculum.yaml. On stairs a step counts as traversed at half the commanded speed (the
   # evaluation's success); with Lee et al.'s 0.2 m/s the filters kept 0.14 m risers that the robot climbed at 0.25 m/s
@@ -59,8 +61,11 @@ env:
     joint_pos_offset_rad: 0.02
     push: {enabled: true, interval_s: [4.0, 10.0], duration_s: [0.2, 2.0], force_n: [20.0, 150.0]}
     observation_noise: {enabled: true}     # Lee et al.'s student noise amplitudes (legged_lbc/mdp/randomization.py; docs/design.md §5.5)
+  # The rewards the shipped rough teacher's critic was last trained with (export/anymal_c/PROVENANCE.md: its
+  # lineage ended on tracking_sigma 0.1 and termination -100), so a student's RL with that critic sees the
+  # reward it predicts; sharper tracking also stops slow climbs from paying (docs/design.md §7).
   rewards:
-    tracking_sigma: 0.25
+    tracking_sigma: 0.1
     foot_clearance_height: 0.08
     weights:
       lin_vel_tracking: 1.0
@@ -74,4 +79,4 @@ env:
       foot_clearance: 0.2
       body_collision: -1.0
       stand_still: -0.5
-      termination: -50.0
+      termination: -100.0

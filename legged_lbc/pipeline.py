@@ -145,9 +145,10 @@ def _finish_training(stage: str, run: Path) -> None:
 
 
 def _write_status(path: Path, provenance: dict, stages: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"provenance": provenance, "stages": stages}, indent=2))
-    tmp.replace(path)
+    from legged_lbc.files import write_atomic
+
+    text = json.dumps({"provenance": provenance, "stages": stages}, indent=2).encode()
+    write_atomic(path, lambda f: f.write(text))
 
 
 def read_status(run: Path) -> tuple[dict, dict]:
@@ -156,7 +157,9 @@ def read_status(run: Path) -> tuple[dict, dict]:
     if not path.exists():
         return {}, {}
     data = json.loads(path.read_text())
-    return data.get("provenance", {}), data.get("stages", {})
+    if "stages" not in data:   # written before pipeline.json carried provenance: the stages alone
+        return {}, data
+    return data.get("provenance", {}), data["stages"]
 
 
 def run_pipeline(run: Path, preset_name: str = "default", start_from: str | None = None,
