@@ -50,7 +50,8 @@ from legged_lbc.deploy.runner import PolicyRunner
 from legged_lbc.env_config import CommandConfig, InitStateConfig
 from legged_lbc.eval.evaluation import COMMAND_PERIOD_S, EVAL_RANGES, PUSH_DURATION_S, EvalResult, evaluate
 from legged_lbc.eval.sim2sim_edits import apply_edits
-from legged_lbc.eval.sim2sim_model import ForeignRobot, load_foreign_robot, matrix_to_quat, quat_multiply
+from legged_lbc.eval.sim2sim_model import (ForeignRobot, contact_model, load_foreign_robot, matrix_to_quat,
+                                           quat_multiply)
 from legged_lbc.eval.sim2sim_spec import Sim2SimError, build_foreign_spec, show_collision_geoms
 from legged_lbc.mdp.commands import CommandSampler
 from legged_lbc.mdp.env_random import STREAM_ENV, EnvRandom
@@ -104,8 +105,7 @@ class Sim2SimEnv:
             self.robot.info["mjcf"] = f"{OURS} (robots/{meta['robot']}.yaml)"
         if edits:   # ablations of the other model's physics (eval/sim2sim_edits.py), before any env copies it
             self.robot.info["edits"] = apply_edits(self.robot, edits)
-            self.robot.info["cone"] = "elliptic" if self.robot.model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else "pyramidal"
-            self.robot.info["impratio"] = float(self.robot.model.opt.impratio)
+            self.robot.info.update(contact_model(self.robot.model))
         if self.terrain_stage.heightfield:
             self.terrain_stage.bind(self.robot.model)
         r = self.robot

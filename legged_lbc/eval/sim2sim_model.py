@@ -147,6 +147,12 @@ def _subtree(model: mujoco.MjModel, body: int) -> list[int]:
     return out
 
 
+def contact_model(model: mujoco.MjModel) -> dict:
+    """The model's friction cone and impratio, as the sim-to-sim report states them."""
+    return {"cone": "elliptic" if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else "pyramidal",
+            "impratio": float(model.opt.impratio)}
+
+
 def load_foreign_robot(source: str | Path | mujoco.MjSpec, meta, terrain_stage=None,
                        timestep: float | None = None) -> ForeignRobot:
     """The other model (an MJCF path or an MjSpec), prepared to run the policy whose contract is `meta`
@@ -229,9 +235,7 @@ def load_foreign_robot(source: str | Path | mujoco.MjSpec, meta, terrain_stage=N
     info = {"mjcf": str(path), "base_body": base_name, "base_rotation": rot.round(6).tolist(),
             "base_offset_m": (-rot.T @ t).round(6).tolist(), "hip_residual_m": residual, "foot_error_m": foot_err,
             "timestep": float(model.opt.timestep), "mass_kg": float(model.body_subtreemass[base]),
-            "floor_added": added,
-            "cone": "elliptic" if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else "pyramidal",
-            "impratio": float(model.opt.impratio)}
+            "floor_added": added, **contact_model(model)}
     return ForeignRobot(
         path=path, model=model, spec=spec, joint_names=names, qpos_idx=model.jnt_qposadr[jids].astype(int),
         qvel_idx=model.jnt_dofadr[jids].astype(int), ctrl_idx=ctrl, base_id=base, base_qpos=qadr, base_qvel=vadr,
