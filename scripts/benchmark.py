@@ -12,7 +12,10 @@
              env count, alternating: env steps/s, s/iteration, gradient all-reduce and all collectives per iteration.
   teacher    fine-tune the rough teacher under a wall-time limit, evaluating the acceptance rows every K iterations
              (evaluation excluded from the clock; confirmed at 64 episodes on another seed once all hold): the wall
-             time and env steps at which they held, steps/s, the CPU, a success-vs-wall-time plot.
+             time and env steps at which they held, steps/s, the CPU, a success-vs-wall-time plot; --soup N
+             averages the last N checkpoints as the last step of a run that did not hold.
+  teacher-soup  the teacher benchmark's last step for a run folder: the uniform average of its last N checkpoints
+             (up to an iteration), checked on the acceptance rows and confirmed like a checkpoint of the run.
   teacher-compare  teacher benchmark runs side by side at equal wall time and equal env steps (a markdown table
              of every acceptance row, ✓ where it holds, and one plot panel per row); a run's --lineage (training
              before it, e.g. the flat teacher's fine-tune onto the actuator net) counts toward its clock and steps.
@@ -27,7 +30,8 @@ Examples:
   python scripts/benchmark.py sim --num-envs 256 --processes 2 --terrain rough --config configs/teacher_rough.yaml
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
   python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \\
-      --run-dir runs/bench_teacher --json teacher.json --plot teacher.png
+      --run-dir runs/bench_teacher --soup 8 --json teacher.json --plot teacher.png
+  python scripts/benchmark.py teacher-soup --run-dir runs/bench_teacher --last 8 --upto 3075 --json soup.json
   python scripts/benchmark.py teacher-compare --run base=runs/bt_base.json --run c1=runs/bt_c1 \\
       --lineage c1=943,6.1e6 --at-h 1,2 --at-steps 15e6,25e6 --plot compare.png
   python scripts/benchmark.py symmetry --policy export/anymal_c/teacher_flat.pt --json symmetry.json
@@ -242,9 +246,20 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--run-dir", help="keep the run's checkpoints and TensorBoard logs here (default: a temp dir)")
     t.add_argument("--resume", action="store_true", help="continue the interrupted run in --run-dir from its last "
                    "checkpoint (same options); its clock resumes at that checkpoint's training time")
+    t.add_argument("--soup", type=int, default=0, metavar="N", help="if the rows did not hold: average the last N "
+                   "checkpoints and check that (0: off)")
     t.add_argument("--plot", help="write the success-vs-wall-time plot here (PNG)")
     t.add_argument("--json", help="also write the result here")
     t.add_argument("overrides", nargs="*", help="config overrides key.sub=value (e.g. ppo.symmetry=lr)")
+    s = sub.add_parser("teacher-soup", help="the teacher benchmark's soup step for a run folder")
+    s.add_argument("--run-dir", required=True, help="a `benchmark.py teacher --run-dir` folder")
+    s.add_argument("--last", type=int, default=8, help="average this many of its last checkpoints (>= 2)")
+    s.add_argument("--upto", type=int, help="leave out checkpoints after this iteration (e.g. an env-step budget)")
+    for flag, default in (("--episodes", 32), ("--confirm-episodes", 64), ("--eval-seed", 123), ("--confirm-seed", 11)):
+        s.add_argument(flag, type=int, default=default)
+    s.add_argument("--seconds", type=float, default=10.0, help="episode length of the checks [s]")
+    s.add_argument("--rows", action="append", help="only this acceptance row (repeatable; default: all)")
+    s.add_argument("--json", help="also write the result here")
     c = sub.add_parser("teacher-compare", help="teacher benchmark runs side by side at equal wall time / env steps")
     c.add_argument("--run", action="append", required=True, metavar="LABEL=PATH",
                    help="a report of `benchmark.py teacher --json`, or the --run-dir of a run in progress (repeatable)")
@@ -300,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
             t.error(f"--time-limit-h must be > 0 hours, got {args.time_limit_h}")
         if min(args.eval_every, args.episodes, args.confirm_episodes) < 1 or not args.seconds > 0:
             t.error("--eval-every, --episodes and --confirm-episodes must be >= 1 and --seconds > 0")
+        if args.soup < 0 or args.soup == 1:
+            t.error(f"--soup must be 0 (off) or >= 2 checkpoints, got {args.soup}")
         args.init_from = None if args.init_from == "none" else args.init_from
         if args.resume:
             from legged_lbc.eval.teacher_benchmark import load_state
@@ -317,6 +334,25 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as exc:
             t.error(str(exc))
         out = bench_teacher(args)
+    elif args.cmd == "teacher-soup":
+        from legged_lbc.config import ConfigError
+        from legged_lbc.eval.teacher_benchmark import run_checkpoints, select_rows, soup_step
+        from legged_lbc.learning.checkpoint import CheckpointError
+        from legged_lbc.learning.policy import checkpoint_train_config
+
+        if args.last < 2:
+            s.error(f"--last must be >= 2, got {args.last}")
+        try:
+            rows = select_rows(args.rows)
+            found = run_checkpoints(args.run_dir, args.upto)
+            if not found:
+                raise ConfigError(f"'{args.run_dir}' holds no model_<iteration>.pt"
+                                  f"{f' up to iteration {args.upto}' if args.upto is not None else ''}")
+            out = soup_step(args.run_dir, checkpoint_train_config(found[-1]).env, rows, args.last, args.upto,
+                            args.episodes, args.confirm_episodes, args.seconds, args.eval_seed, args.confirm_seed)
+        except (ConfigError, CheckpointError) as exc:
+            s.error(str(exc))
+        out.update(run_dir=str(args.run_dir), upto=args.upto, cpu=cpu_name())
     elif args.cmd == "teacher-compare":
         return teacher_compare(args, c)
     elif args.cmd == "symmetry":

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 
@@ -165,3 +166,62 @@ def test_compare_refuses_bad_input_with_one_line(tmp_path, capsys, args, message
         script_main("benchmark")(["teacher-compare", *[x.format(a=a) for x in args]])
     err = capsys.readouterr().err
     assert exc.value.code == 2 and message in err and "Traceback" not in err
+
+
+def test_soup_is_the_last_step_of_a_run_that_did_not_hold(tmp_path, monkeypatch):
+    """`--soup 2`: the run's checkpoints fail every check; when it stops, the uniform average of its last two
+    checkpoints is checked (as a file) and confirmed, and the run is accepted by the soup at its last iteration."""
+    import torch
+
+    from legged_lbc.learning.checkpoint import Checkpoint
+
+    calls = []
+
+    def fake(policy, env_cfg, rows, episodes, seconds, seed):
+        calls.append((Path(policy).name if isinstance(policy, (str, Path)) else "runner", episodes, seed))
+        if len(calls) == 4:
+            raise tb._Stop   # the time limit, at iteration 3 (before its checkpoint is written)
+        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 0.5,
+                 "holds": calls[-1][0] == tb.SOUP, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+
+    monkeypatch.setattr(tb, "evaluate_rows", fake)
+    run, out_json = tmp_path / "run", tmp_path / "t.json"
+    assert script_main("benchmark")([
+        "teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
+        "--time-limit-h", "1", "--eval-every", "1", "--episodes", "3", "--confirm-episodes", "5", "--rows", "flat",
+        "--run-dir", str(run), "--soup", "2", "--json", str(out_json), *TOY, "save_interval=1"]) == 0
+    r = json.loads(out_json.read_text())
+    assert calls == [("runner", 3, 123)] * 4 + [(tb.SOUP, 3, 123), (tb.SOUP, 5, 11)]
+    assert r["soup"]["ingredients"] == ["model_1.pt", "model_2.pt"] and r["soup"]["held"]
+    assert r["held"] and r["accepted_by"] == "soup" and r["iteration_to_accept"] == 3
+    assert r["checkpoint"] == str(run / tb.SOUP)
+    soup, a, b = (Checkpoint.load(run / n).data["actor_state_dict"] for n in (tb.SOUP, "model_1.pt", "model_2.pt"))
+    key = next(k for k, v in soup.items() if v.is_floating_point() and v.numel() > 1 and not torch.equal(a[k], b[k]))
+    assert torch.allclose(soup[key], (a[key] + b[key]) / 2)
+
+
+def test_teacher_soup_checks_a_run_folder_and_refuses_bad_input(tmp_path, capsys):
+    """`teacher-soup` on a finished toy run: a real check of the flat row on the average of its last two
+    checkpoints up to an iteration; too few checkpoints or --last 1 are refused with one line."""
+    from legged_lbc.learning.training import TrainConfig, train
+    from legged_lbc.config import load_config
+
+    run = tmp_path / "run"
+    cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_flat.yaml",
+                      [*TOY, "max_iterations=4", "save_interval=1"])
+    train(cfg, run)
+    out_json = tmp_path / "soup.json"
+    main = script_main("benchmark")
+    assert main(["teacher-soup", "--run-dir", str(run), "--last", "2", "--upto", "2", "--rows", "flat",
+                 "--episodes", "2", "--confirm-episodes", "3", "--seconds", "0.5", "--json", str(out_json)]) == 0
+    r = json.loads(out_json.read_text())
+    assert r["ingredients"] == ["model_1.pt", "model_2.pt"] and r["upto"] == 2
+    (check,) = r["results"]
+    assert check["row"] == "flat" and check["metrics"]["episodes"] == 2
+    confirmed = r["confirmation"]["results"][0]["metrics"]["episodes"] == 3 if r["all_hold"] else None
+    assert r["held"] == bool(confirmed and r["confirmation"]["all_hold"])
+    for args, message in ((["--last", "9"], "a soup of 9 checkpoints: "), (["--last", "1"], "--last must be >= 2")):
+        with pytest.raises(SystemExit) as exc:
+            main(["teacher-soup", "--run-dir", str(run), *args])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and message in err and "Traceback" not in err

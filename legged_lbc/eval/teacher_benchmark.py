@@ -2,7 +2,9 @@
 `configs/teacher_rough.yaml` fine-tuned from the flat teacher) under a wall-time limit, evaluate the acceptance
 rows every K iterations (evaluation excluded from the training clock), and once all hold confirm them with more
 episodes on another seed; report the training wall time and env steps at which they held, and plot each row's
-success against training wall time.
+success against training wall time. With `--soup N` a run that ends without acceptance takes one last step: the
+uniform average of its last N checkpoints, checked and confirmed the same way (`teacher-soup` does that step for
+a finished run folder).
 
 Env steps are iterations × num_steps_per_env × num_envs: mirrored samples (`ppo.symmetry`) never count."""
 
@@ -23,6 +25,9 @@ from legged_lbc.eval.compare import PROTOCOLS
 from legged_lbc.eval.evaluation import eval_env_config, evaluate
 from legged_lbc.eval.teacher_compare import save_plot
 from legged_lbc.files import write_atomic
+from legged_lbc.learning.checkpoint import save_checkpoint
+from legged_lbc.learning.policy import load_policy
+from legged_lbc.learning.soup import average_checkpoints
 from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 from legged_lbc.provenance import cpu_name, git_commit
 
@@ -68,13 +73,14 @@ def select_rows(names: list[str] | None) -> tuple[AcceptanceRow, ...]:
 
 def evaluate_rows(policy, env_cfg, rows: tuple[AcceptanceRow, ...], episodes: int, seconds: float,
                   seed: int) -> list[dict]:
-    """Every (row, protocol) check on fresh seeded episodes: success rate, whether it holds, the metrics."""
+    """Every (row, protocol) check on fresh seeded episodes: success rate, whether it holds, the metrics.
+    `policy` is a policy callable or a checkpoint file (loaded for each check's env)."""
     out = []
     for row in rows:
         for protocol, threshold in row.thresholds.items():
             env = LeggedEnv(eval_env_config(env_cfg, episodes, seconds, seed, row.terrain, PROTOCOLS[protocol]))
             try:
-                r = evaluate(env, policy, seconds)
+                r = evaluate(env, load_policy(policy, env) if isinstance(policy, (str, Path)) else policy, seconds)
             finally:
                 env.close()
             holds = r.walks() if threshold == WALKS else r.success_rate >= threshold
@@ -99,6 +105,43 @@ def load_state(run_dir: str | Path) -> dict:
         raise ConfigError(f"--resume: '{run_dir}' holds no {BENCH_STATE}; resume a run folder that "
                           f"`benchmark.py teacher --run-dir` wrote")
     return json.loads(path.read_text())
+
+
+SOUP = "soup.pt"
+"""In the run folder: the uniform average of its last checkpoints (`--soup N`)."""
+
+
+def run_checkpoints(run_dir: str | Path, upto: int | None = None) -> list[Path]:
+    """The run's model_<iteration>.pt files in iteration order, those after iteration `upto` left out."""
+    found = sorted((int(p.stem.split("_")[1]), p) for p in Path(run_dir).glob("model_*.pt")
+                   if p.stem.split("_")[1].isdigit())
+    return [p for it, p in found if upto is None or it <= upto]
+
+
+def soup_step(run_dir: str | Path, env_cfg, rows: tuple[AcceptanceRow, ...], last: int, upto: int | None,
+              episodes: int, confirm_episodes: int, seconds: float, eval_seed: int, confirm_seed: int) -> dict:
+    """The benchmark's last step: average the run's last `last` checkpoints up to iteration `upto` into
+    `run_dir/soup.pt` (Wortsman et al. 2022; docs/design.md §7), check the rows on the evaluation seed and, if
+    they all hold, confirm them on the confirmation seed. ConfigError if the run has fewer checkpoints."""
+    paths = run_checkpoints(run_dir, upto)[-last:]
+    if len(paths) < max(last, 2):
+        raise ConfigError(f"a soup of {last} checkpoints: '{run_dir}' holds {len(paths)} up to iteration {upto}; "
+                          f"average fewer or train longer (checkpoints every save_interval iterations)")
+    soup_path = Path(run_dir) / SOUP
+    save_checkpoint(average_checkpoints(paths), soup_path)   # on the training clock: it is part of the recipe
+    t0 = time.perf_counter()
+    out = {"ingredients": [p.name for p in paths], "checkpoint": str(soup_path), "confirmation": None,
+           "results": evaluate_rows(str(soup_path), env_cfg, rows, episodes, seconds, eval_seed)}
+    out["all_hold"] = all(r["holds"] for r in out["results"])
+    if out["all_hold"]:
+        results = evaluate_rows(str(soup_path), env_cfg, rows, confirm_episodes, seconds, confirm_seed)
+        out["confirmation"] = {"all_hold": all(r["holds"] for r in results), "results": results}
+    out["held"] = bool(out["confirmation"] and out["confirmation"]["all_hold"])
+    out["eval_s"] = time.perf_counter() - t0
+    summary = ", ".join(f"{r['row']} {r['protocol'][:3]} {r['success_rate']:.2f}" for r in out["results"])
+    print(f"[teacher] soup of {paths[0].name}..{paths[-1].name} ({len(paths)}): {summary}; "
+          f"{'held' if out['held'] else 'did not hold'}", flush=True)
+    return out
 
 
 def bench_teacher(args: argparse.Namespace) -> dict:
@@ -177,8 +220,8 @@ def bench_teacher(args: argparse.Namespace) -> dict:
             print(f"[teacher] confirmation at {args.confirm_episodes} episodes, seed {args.confirm_seed}: "
                   f"{'held' if held else 'failed'}", flush=True)
             if held:
-                out.update(held=True, wall_s_to_accept=train_s, env_steps_to_accept=entry["env_steps"],
-                           iteration_to_accept=it)
+                out.update(held=True, accepted_by="checkpoint", wall_s_to_accept=train_s,
+                           env_steps_to_accept=entry["env_steps"], iteration_to_accept=it)
                 if args.run_dir:
                     runner.save(str(Path(args.run_dir) / "model_accepted.pt"))
                     out["checkpoint"] = str(Path(args.run_dir) / "model_accepted.pt")
@@ -193,6 +236,19 @@ def bench_teacher(args: argparse.Namespace) -> dict:
                   init_from=None if resume else args.init_from)
         except _Stop:
             pass
+        soup_n = getattr(args, "soup", 0)
+        if soup_n and not out["held"]:
+            last_it = max(int(k) for k in state["clock"])
+            out["soup"] = soup_step(run_dir, cfg.env, rows, soup_n, last_it, args.episodes, args.confirm_episodes,
+                                    args.seconds, args.eval_seed, args.confirm_seed)
+            clock["eval_s"] += out["soup"]["eval_s"]
+            if not args.run_dir:
+                out["soup"]["checkpoint"] = None   # it was in the temporary run folder
+            if out["soup"]["held"]:
+                train_s = clock["base_s"] + time.perf_counter() - clock["start"] - clock["eval_s"]
+                out.update(held=True, accepted_by="soup", wall_s_to_accept=train_s,
+                           env_steps_to_accept=len(state["clock"]) * steps_per_it, iteration_to_accept=last_it,
+                           checkpoint=out["soup"]["checkpoint"] if args.run_dir else None)
     wall_s = time.perf_counter() - clock["start"]
     per_it = train_stats[1:] or train_stats   # the first iteration includes start-up
     train_s = clock["base_s"] + wall_s - clock["eval_s"]
@@ -200,7 +256,8 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     out.update({
         "time_limit_s": limit_s, "iterations": iterations, "env_steps": iterations * steps_per_it,
         "train_wall_s": train_s, "lost_train_s": state["lost_train_s"], "segments": state["segments"],
-        "eval_s_total": sum(e["eval_s"] for e in evaluations + confirmations), "wall_s": wall_s,
+        "eval_s_total": sum(e["eval_s"] for e in evaluations + confirmations + [out.get("soup") or {"eval_s": 0.0}]),
+        "wall_s": wall_s,
         "env_steps_per_s": iterations * steps_per_it / max(train_s, 1e-9),
         "env_steps_per_s_during_collection": float(np.mean([s["env_steps_per_s"] for s in per_it])) if per_it else None,
         "cpu": cpu_name(), "commit": commit, "config": str(args.config), "overrides": list(args.overrides),
