@@ -3,7 +3,8 @@
 
   sim        environment policy steps/s vs the physics limit (one bare mujoco.rollout call replaying the same
              controls from the same initial states on the same threads) and their ratio; --processes K splits
-             the envs over K lockstep processes of one physics thread each (the layout of K ranks).
+             the envs over K lockstep processes of one physics thread each (the layout of K ranks);
+             --variant KEY=VALUE times a second env with that override in alternating rounds (its speed-up).
   walk       train a flat-ground teacher from scratch and report the wall time to the walking criterion.
   rollout    env steps/s of each --policy driving its own training env (the rough curriculum for the rough teacher
              and the student), policy inference included, rounds alternating between the policies;
@@ -28,6 +29,7 @@
 Examples:
   python scripts/benchmark.py sim --num-envs 256 --json bench.json
   python scripts/benchmark.py sim --num-envs 256 --processes 2 --terrain rough --config configs/teacher_rough.yaml
+  python scripts/benchmark.py sim --terrain rough --config configs/teacher_rough.yaml --variant env.sim.body_condim=1
   python scripts/benchmark.py walk --time-limit-min 20 --json walk.json
   python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \\
       --run-dir runs/bench_teacher --soup 8 --json teacher.json --plot teacher.png
@@ -221,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=50, help="policy steps before timing (robots settle)")
     p.add_argument("--policy", help="policy checkpoint to drive the robots (default: zero actions, FTG trot)")
     p.add_argument("--config", default=str(REPO_ROOT / "configs" / "teacher_flat.yaml"))
+    p.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE",
+                   help="also time a second env with this override on top (repeatable; e.g. env.sim.body_condim=1), "
+                        "in rounds alternating with the first: its speed-up side by side")
     p.add_argument("--json", help="also write the result here")
     p.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
     w = sub.add_parser("walk", help="wall time to the walking criterion, training from scratch (or --init-from)")
@@ -368,6 +373,8 @@ def main(argv: list[str] | None = None) -> int:
 
         if not 1 <= args.processes <= args.num_envs:
             p.error(f"--processes must be in 1..--num-envs ({args.num_envs}), got {args.processes}")
+        if args.variant and args.processes > 1:
+            p.error("--variant times both envs in one process; leave out --processes")
         out = bench_sim(vars(args))
     elif args.cmd == "rollout":
         from legged_lbc.eval.rollout_benchmark import rollout_steps_per_s, seconds_per_iteration

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from legged_lbc.config import ConfigError
-from legged_lbc.sim.robot import LEGS, available_robots, load_robot
+from legged_lbc.sim.robot import LEGS, SimConfig, available_robots, load_robot
 
 
 @pytest.mark.parametrize("name", ["anymal_c", "a1"])
@@ -84,3 +84,24 @@ def _pin_configuration(robot, qpos: np.ndarray) -> np.ndarray:
     q[3:7] = qpos[[4, 5, 6, 3]]  # MuJoCo wxyz → Pinocchio xyzw
     q[robot.pin_q_idx] = qpos[robot.qpos_idx]
     return q
+
+
+def test_physics_options_reach_the_compiled_model():
+    """sim.body_condim 1 makes the base, thigh and shank contacts with the ground frictionless (the feet keep
+    condim 3); tolerance and multi-CCD (off) reach the model's options; other condims are refused by name."""
+    robot = load_robot("anymal_c", SimConfig(body_condim=1, tolerance=1e-6, multiccd=False))
+    m, d = robot.model, mujoco.MjData(robot.model)
+    assert m.opt.tolerance == 1e-6 and m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_MULTICCD
+    d.qpos[2] = 0.12    # lying on the floor: base, legs and feet touch it
+    d.qpos[robot.qpos_idx] = robot.default_joint_pos
+    mujoco.mj_forward(m, d)
+    dims = {}
+    for c in d.contact[:d.ncon]:
+        geom = c.geom1 if m.geom_bodyid[c.geom1] else c.geom2
+        dims.setdefault("foot" if m.geom(geom).name.startswith("foot_") else "body", set()).add(int(c.dim))
+    assert dims == {"foot": {3}, "body": {1}}
+    default = load_robot("anymal_c").model
+    assert (default.geom_condim[m.geom_bodyid > 0] == 3).all()
+    assert not default.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_MULTICCD and default.opt.tolerance == 1e-8
+    with pytest.raises(ConfigError, match="sim.body_condim must be 1 .* got 4"):
+        SimConfig(body_condim=4).validate()

@@ -20,6 +20,19 @@ def test_the_limit_replays_the_physics_the_env_ran(processes):
     assert r["physics_limit_steps_per_s"] > r["env_steps_per_s"] > 0   # MuJoCo alone is faster than the env
 
 
+def test_a_variant_is_timed_beside_the_base_and_replays_its_own_physics():
+    """--variant: a second env with the override, rounds alternating; each replays its own physics exactly, and
+    the speed-ups are the variant's figures over the base's."""
+    r = bench_sim({**OPTS, "processes": 1, "variant": ["env.sim.body_condim=1", "env.sim.tolerance=1e-6"]})
+    v = r["variant"]
+    assert v["overrides"] == ["env.sim.body_condim=1", "env.sim.tolerance=1e-6"]
+    assert (r["sim"]["body_condim"], r["sim"]["tolerance"]) == (3, 1e-8)
+    assert (v["sim"]["body_condim"], v["sim"]["tolerance"]) == (1, 1e-6)
+    assert len(r["ratio_per_round"]) == len(v["ratio_per_round"]) == 2
+    assert r["replay_match_share"] == v["replay_match_share"] == 1.0
+    assert r["variant_speedup"]["env_steps_per_s"] == pytest.approx(v["env_steps_per_s"] / r["env_steps_per_s"])
+
+
 def test_more_processes_than_envs_is_refused(capsys):
     import importlib.util
 

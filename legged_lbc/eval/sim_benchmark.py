@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from dataclasses import asdict
 
 import numpy as np
 import torch
@@ -84,9 +85,62 @@ def _worker(rank: int, opts: dict, num_envs: int, barrier, queue) -> None:
         queue.put((rank, f"{type(exc).__name__}: {exc}"))
 
 
+def _alternating(opts: dict) -> tuple[list, list, list[TrainConfig], int]:
+    """One process, the base config and the variant (`opts['variant']` overrides on top) built side by side,
+    their rounds alternating: per-round timings of each."""
+    cfgs = [_config(o, opts["num_envs"], opts["threads"])
+            for o in (opts, {**opts, "overrides": [*opts["overrides"], *opts["variant"]]})]
+    envs = [LeggedEnv(c.env) for c in cfgs]
+    rounds: list[list] = [[], []]
+    for r in range(opts["rounds"]):
+        for k, env in enumerate(envs):
+            rounds[k] += _timed_rounds(env, {**opts, "rounds": 1, "warmup": opts["warmup"] if r == 0 else 0})
+    threads = envs[0].sim.num_threads
+    for env in envs:
+        env.close()
+    return rounds[0], rounds[1], cfgs, threads
+
+
+def _summary(per_round: list, opts: dict, k: int, cfg: TrainConfig, threads: int) -> dict:
+    n_steps = opts["num_envs"] // k * k * opts["steps"]
+    ratios = [lim / e for e, lim, _, _ in per_round]
+    i = int(np.argsort(ratios)[len(ratios) // 2])  # the median round
+    env_time, limit_time, identical, rollout_time = per_round[i]
+    return {
+        "env_steps_per_s": n_steps / env_time,
+        "physics_limit_steps_per_s": n_steps / limit_time,
+        "ratio": ratios[i],
+        "num_envs": opts["num_envs"] // k * k,
+        "processes": k,
+        "threads": threads,
+        "substeps": cfg.env.decimation,
+        "policy_steps": opts["steps"],
+        "terrain": opts["terrain"],
+        "sim": asdict(cfg.env.sim),
+        "ratio_per_round": ratios,
+        # where the env's time goes (median round, per policy step): the physics limit, what the rollout calls
+        # add to it (step callback such as the actuator net, per-call hand-offs), and the Python around them
+        "ms_per_step": {"physics_limit": 1e3 * limit_time / opts["steps"],
+                        "rollout_calls_over_limit": 1e3 * (rollout_time - limit_time) / opts["steps"],
+                        "python": 1e3 * (env_time - rollout_time) / opts["steps"]},
+        "replay_match_share": identical,
+        "note": "median of alternating rounds; replay_match_share: envs whose bare replay ended within 1e-6 "
+                "of the env run (envs reset during the round differ)",
+    }
+
+
 def bench_sim(opts: dict) -> dict:
-    """`opts`: num_envs, threads, terrain, steps, rounds, warmup, policy, config, overrides, processes."""
+    """`opts`: num_envs, threads, terrain, steps, rounds, warmup, policy, config, overrides, processes, and
+    optionally variant (overrides of a second env timed in alternating rounds beside the first: its speed-ups)."""
     k = int(opts.get("processes", 1))
+    if opts.get("variant"):
+        base, variant, (cfg, variant_cfg), threads = _alternating(opts)
+        out = _summary(base, opts, 1, cfg, threads)
+        out["variant"] = {"overrides": list(opts["variant"]), **_summary(variant, opts, 1, variant_cfg, threads)}
+        out["variant_speedup"] = {
+            "env_steps_per_s": out["variant"]["env_steps_per_s"] / out["env_steps_per_s"],
+            "physics_limit_steps_per_s": out["variant"]["physics_limit_steps_per_s"] / out["physics_limit_steps_per_s"]}
+        return out
     if k == 1:
         cfg = _config(opts, opts["num_envs"], opts["threads"])
         env = LeggedEnv(cfg.env)
@@ -109,27 +163,4 @@ def bench_sim(opts: dict) -> dict:
                       float(np.mean([results[r][i][2] for r in range(k)])),
                       float(np.mean([results[r][i][3] for r in range(k)]))) for i in range(opts["rounds"])]
         cfg, threads = _config(opts, opts["num_envs"], 1), 1
-    n_steps = opts["num_envs"] // k * k * opts["steps"]
-    ratios = [lim / e for e, lim, _, _ in per_round]
-    i = int(np.argsort(ratios)[len(ratios) // 2])  # the median round
-    env_time, limit_time, identical, rollout_time = per_round[i]
-    return {
-        "env_steps_per_s": n_steps / env_time,
-        "physics_limit_steps_per_s": n_steps / limit_time,
-        "ratio": ratios[i],
-        "num_envs": opts["num_envs"] // k * k,
-        "processes": k,
-        "threads": threads,
-        "substeps": cfg.env.decimation,
-        "policy_steps": opts["steps"],
-        "terrain": opts["terrain"],
-        "ratio_per_round": ratios,
-        # where the env's time goes (median round, per policy step): the physics limit, what the rollout calls
-        # add to it (step callback such as the actuator net, per-call hand-offs), and the Python around them
-        "ms_per_step": {"physics_limit": 1e3 * limit_time / opts["steps"],
-                        "rollout_calls_over_limit": 1e3 * (rollout_time - limit_time) / opts["steps"],
-                        "python": 1e3 * (env_time - rollout_time) / opts["steps"]},
-        "replay_match_share": identical,
-        "note": "median of alternating rounds; replay_match_share: envs whose bare replay ended within 1e-6 "
-                "of the env run (envs reset during the round differ)",
-    }
+    return _summary(per_round, opts, k, cfg, threads)

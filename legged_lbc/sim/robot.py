@@ -82,10 +82,23 @@ class SimConfig:
     tile, 4.7k -> 17.4k on hills); on the plane the flat teacher tracks as well (0.126 vs 0.124 m/s)."""
     foot_friction: float = 0.8
     ground_friction: float = 1.0
+    tolerance: float = 1e-8
+    """The constraint solver stops once its cost improves by less than this (MuJoCo's `opt.tolerance`)."""
+    body_condim: int = 3
+    """Contact dimensionality of the non-foot collision geoms (base, thighs, shanks) against the ground: 3
+    (friction) or 1 (frictionless: 1 row per contact point instead of 4 pyramid edges). At 1 these geoms get
+    priority 1, since MuJoCo otherwise takes the larger condim of the two geoms (the ground's 3)."""
+    multiccd: bool = True
+    """MuJoCo's multi-point convex collision (on by default in MuJoCo 4; false sets `mjDSBL_MULTICCD`): several
+    contact points per convex pair instead of one."""
 
     def validate(self) -> None:
         if self.cone not in ("elliptic", "pyramidal"):
             raise ConfigError(f"sim.cone must be 'elliptic' or 'pyramidal', got '{self.cone}'")
+        if self.body_condim not in (1, 3):
+            raise ConfigError(f"sim.body_condim must be 1 (frictionless) or 3 (friction), got {self.body_condim}")
+        if not 0.0 <= self.tolerance < 1.0:
+            raise ConfigError(f"sim.tolerance must be in [0, 1), got {self.tolerance}")
 
 
 def available_robots() -> list[str]:
@@ -143,6 +156,9 @@ def build_spec(cfg: RobotConfig, sim: SimConfig, with_floor: bool = True) -> muj
     spec.option.ls_iterations = sim.ls_iterations
     spec.option.impratio = sim.impratio
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if sim.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.tolerance = sim.tolerance
+    if not sim.multiccd:
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_MULTICCD
 
     bodies = {b.name: b for b in spec.bodies}
     for name in [cfg.base_body, *cfg.foot_frames, *cfg.thigh_bodies, *cfg.shank_bodies, *cfg.base_collision_bodies]:
@@ -166,6 +182,8 @@ def build_spec(cfg: RobotConfig, sim: SimConfig, with_floor: bool = True) -> muj
                 geom.friction = [sim.foot_friction, 0.005, 0.0001]
             elif body.name in keep:
                 geom.name = f"{keep[body.name]}_{i}"
+                geom.condim = sim.body_condim
+                geom.priority = 1 if sim.body_condim != 3 else 0
             else:  # not in the simplified collision set: kept for rendering only, collides with nothing
                 geom.contype, geom.conaffinity, geom.group = 0, 0, 1
                 geom.rgba = [0.9, 0.45, 0.1, 1.0] if body.name in feet else [0.3, 0.3, 0.33, 1.0]
