@@ -6,25 +6,7 @@
 # randomization. The teacher labels the student's states from the same delayed observations plus its current
 # privileged ones.
 #   python scripts/train_student.py --config configs/student_robust.yaml
-teacher: export/anymal_c/teacher_rough.pt
-seed: 1
-max_iterations: 601
-num_steps_per_env: 24
-save_interval: 25
-model:
-  encoder: tcn
-  history: 100
-  channels: 34
-  kernel_size: 5
-  train_head: true
-algorithm:
-  mode: dagger
-  beta: 0.0
-  action_loss_weight: 1.0
-  latent_loss_weight: 1.0
-  learning_rate: 5.0e-4
-  num_learning_epochs: 4
-  num_mini_batches: 4
+base: student_rough.yaml
 env:
   latency:
     action_steps: [0, 4]

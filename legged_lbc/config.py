@@ -144,20 +144,35 @@ def _has_defaults(cls: type) -> bool:
 def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None,
                 data: dict | None = None) -> T:
     """Build a `cls` dataclass from a YAML file (and/or a dict), then apply `key.sub=value` overrides."""
-    merged: dict = {}
-    if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"config file '{path}' does not exist")
-        merged = yaml.safe_load(path.read_text()) or {}
-        if not isinstance(merged, dict):
-            raise ConfigError(f"config file '{path}' must hold a mapping at the top level")
+    merged = read_config_file(path) if path is not None else {}
     if data:
         merged = deep_merge(merged, data)
     for text in overrides or []:
         keys, value = parse_override(text)
         _apply_override(cls, merged, keys, value)
     return _build(cls, merged)
+
+
+BASE_KEY = "base"
+"""A config file's `base: OTHER.yaml` (relative to it): that file is read first and this one's keys merged in."""
+
+
+def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict:
+    """A YAML config file as a dict, its `base` chain resolved (ConfigError naming a missing file or a cycle)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file '{path}' does not exist")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file '{path}' must hold a mapping at the top level")
+    if BASE_KEY not in data:
+        return data
+    base = path.parent / str(data.pop(BASE_KEY))
+    if base.resolve() in _seen + (path.resolve(),):
+        raise ConfigError(f"config file '{path}': its base '{base}' leads back to itself")
+    if not base.is_file():
+        raise ConfigError(f"config file '{path}': its base '{base}' does not exist (the path is relative to it)")
+    return deep_merge(read_config_file(base, _seen + (path.resolve(),)), data)
 
 
 def deep_merge(base: dict, extra: dict) -> dict:

@@ -41,3 +41,23 @@ def test_unknown_reward_term_is_rejected():
 def test_bad_override_form():
     with pytest.raises(ConfigError, match="key.sub=value"):
         load_config(TrainConfig, FLAT, ["env.num_envs"])
+
+
+def test_a_config_file_extends_its_base(tmp_path):
+    """`base: OTHER.yaml` (relative to the file): the base is read first and the file's keys merged in,
+    recursively; a missing base or a cycle is refused naming the file. The shipped robust teacher config is the
+    rough config plus its own keys."""
+    (tmp_path / "a.yaml").write_text("seed: 3\nenv:\n  num_envs: 8\n  decimation: 2\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\nenv:\n  num_envs: 16\n")
+    cfg = load_config(TrainConfig, tmp_path / "b.yaml")
+    assert (cfg.seed, cfg.env.num_envs, cfg.env.decimation) == (3, 16, 2)
+    (tmp_path / "c.yaml").write_text("base: d.yaml\n")
+    (tmp_path / "d.yaml").write_text("base: c.yaml\n")
+    with pytest.raises(ConfigError, match="its base .*c.yaml' leads back to itself"):
+        load_config(TrainConfig, tmp_path / "c.yaml")
+    (tmp_path / "e.yaml").write_text("base: nowhere.yaml\n")
+    with pytest.raises(ConfigError, match="its base .*nowhere.yaml' does not exist"):
+        load_config(TrainConfig, tmp_path / "e.yaml")
+    rough, robust = (load_config(TrainConfig, REPO_ROOT / "configs" / f"teacher_{n}.yaml") for n in ("rough", "robust"))
+    assert robust.env.rewards == rough.env.rewards and robust.env.terrain == rough.env.terrain
+    assert robust.env.latency.action_steps == [0, 4] and rough.env.latency.action_steps != [0, 4]

@@ -20,11 +20,10 @@ from pathlib import Path
 from typing import Callable
 
 import torch
-import yaml
 from rsl_rl.runners import OnPolicyRunner
 
 from legged_lbc.actuators.base import resolve_path
-from legged_lbc.config import ConfigError, deep_merge, load_config
+from legged_lbc.config import ConfigError, deep_merge, load_config, read_config_file
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.learning import distributed
@@ -105,11 +104,7 @@ class StudentRLTrainConfig:
 def load_student_rl_config(path: str | Path | None, overrides: list[str] | None = None, student: str | None = None,
                            teacher: str | None = None) -> StudentRLTrainConfig:
     """The config: the student checkpoint's env and model, then the YAML file, then `key=value` overrides."""
-    if path and not Path(path).is_file():
-        raise ConfigError(f"config file '{path}' does not exist")
-    data = (yaml.safe_load(Path(path).read_text()) if path else None) or {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"config file '{path}' must hold a mapping at the top level")
+    data = read_config_file(path) if path else {}
     data.update({k: v for k, v in (("student", student), ("teacher", teacher)) if v})
     student_path = data.get("student", StudentRLTrainConfig.student)
     base = load_config(StudentTrainConfig, data=Checkpoint.load(resolve_path(student_path)).require_kind(STUDENT).config)

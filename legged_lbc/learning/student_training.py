@@ -10,10 +10,9 @@ from pathlib import Path
 from typing import Callable
 
 import torch
-import yaml
 from rsl_rl.runners import DistillationRunner
 
-from legged_lbc.config import ConfigError, deep_merge, load_config
+from legged_lbc.config import ConfigError, deep_merge, load_config, read_config_file
 from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.learning import distributed
@@ -87,11 +86,7 @@ def load_student_config(path: str | Path | None, overrides: list[str] | None = N
     `env.student_history` follows `model.history`."""
     from legged_lbc import REPO_ROOT
 
-    if path and not Path(path).is_file():
-        raise ConfigError(f"config file '{path}' does not exist")
-    data = (yaml.safe_load(Path(path).read_text()) if path else None) or {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"config file '{path}' must hold a mapping at the top level")
+    data = read_config_file(path) if path else {}
     if teacher:
         data["teacher"] = teacher
     teacher_path = data.get("teacher", StudentTrainConfig.teacher)
