@@ -170,6 +170,8 @@ def _labelled(values: list[str], flag: str, parser: argparse.ArgumentParser) -> 
         label, sep, rest = v.partition("=")
         if not sep or not label or not rest:
             parser.error(f"{flag} '{v}': expected LABEL=VALUE")
+        if label in out:
+            parser.error(f"{flag} '{v}': label '{label}' is given twice; give each run its own label")
         out[label] = rest
     return out
 

@@ -158,6 +158,7 @@ def test_compare_picks_each_runs_last_check_by_time_and_steps_with_its_lineage(t
     (["--run", "A"], "--run 'A': expected LABEL=VALUE"),
     (["--run", "A={a}", "--lineage", "B=1,2"], "--lineage for unknown run label(s) ['B']"),
     (["--run", "A={a}", "--lineage", "A=1"], "--lineage A: expected SECONDS,ENV_STEPS"),
+    (["--run", "A={a}", "--run", "A={a}"], "label 'A' is given twice"),
 ])
 def test_compare_refuses_bad_input_with_one_line(tmp_path, capsys, args, message):
     a = tmp_path / "a.json"
