@@ -151,6 +151,11 @@ def test_compare_picks_each_runs_last_check_by_time_and_steps_with_its_lineage(t
     # A @10 M: 0.50; B @10 M: the check at 8 M + 2 M steps (0.95, holds)
     assert line == "| stairs 0.12 up (nominal) | 0.50 | 0.30 | 0.80 | — | 0.50 | 0.95✓ |"
     assert (tmp_path / "c.png").stat().st_size > 0
+    # a last check one iteration past the time limit (1441 s of a 0.4 h = 1440 s budget) is the check at 0.4 h
+    c = tmp_path / "c.json"
+    c.write_text(json.dumps(_report([(720, 1e6, 0.2), (1441, 2e6, 0.6)])))
+    assert script_main("benchmark")(["teacher-compare", "--run", f"C={c}", "--at-h", "0.4", "--out", str(out)]) == 0
+    assert "| stairs 0.12 up (nominal) | 0.60 |" in out.read_text()
 
 
 @pytest.mark.parametrize("args, message", [

@@ -15,6 +15,11 @@ from pathlib import Path
 from legged_lbc.config import ConfigError
 
 
+AT_SLACK = 0.01
+"""A check up to 1 % past a comparison point counts as at it: a run's last check, at its time limit, lands on the
+first iteration after the limit (e.g. 1441 s for a 1440 s budget)."""
+
+
 @dataclass(frozen=True)
 class BenchmarkRun:
     label: str
@@ -29,9 +34,10 @@ class BenchmarkRun:
         return e["env_steps"] + self.lineage_steps
 
     def at(self, key, limit: float) -> dict | None:
-        """The last check whose `key` (hours or steps) is ≤ limit, or None (the run has not got there)."""
-        done = [e for e in self.evaluations if key(e) <= limit + 1e-9]
-        return done[-1] if done and key(self.evaluations[-1]) >= limit - 1e-9 else None
+        """The last check whose `key` (hours or steps) is ≤ limit (within AT_SLACK), or None (the run has not got
+        there)."""
+        done = [e for e in self.evaluations if key(e) <= limit * (1.0 + AT_SLACK) + 1e-9]
+        return done[-1] if done and key(self.evaluations[-1]) >= limit * (1.0 - AT_SLACK) - 1e-9 else None
 
 
 def load_run(label: str, path: str | Path, lineage_s: float = 0.0, lineage_steps: float = 0.0) -> BenchmarkRun:
