@@ -34,10 +34,10 @@ class BenchmarkRun:
         return e["env_steps"] + self.lineage_steps
 
     def at(self, key, limit: float) -> dict | None:
-        """The last check whose `key` (hours or steps) is ≤ limit (within AT_SLACK), or None (the run has not got
-        there)."""
+        """The last check whose `key` (hours or steps) is ≤ limit (up to AT_SLACK past it), or None (the run has
+        not got there)."""
         done = [e for e in self.evaluations if key(e) <= limit * (1.0 + AT_SLACK) + 1e-9]
-        return done[-1] if done and key(self.evaluations[-1]) >= limit * (1.0 - AT_SLACK) - 1e-9 else None
+        return done[-1] if done and key(self.evaluations[-1]) >= limit - 1e-9 else None
 
 
 def load_run(label: str, path: str | Path, lineage_s: float = 0.0, lineage_steps: float = 0.0) -> BenchmarkRun:
