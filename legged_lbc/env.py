@@ -171,15 +171,25 @@ class LeggedEnv(VecEnv):
         return self._obs, torch.from_numpy(reward.astype(np.float32)), torch.from_numpy(done), extras
 
     # ------------------------------------------------------------------ stages
-    def _read_state(self) -> None:
+    def _read_state(self, env_ids: np.ndarray | None = None) -> None:
         """Robot state, what the robot senses of it (`sensed`: the state its observation delay ago), foot positions
-        (kinematic model + base pose) and terrain scan, once per step."""
+        (kinematic model + base pose) and terrain scan, once per step; `env_ids`: only these envs changed since
+        the last read (their reset), so only their terrain scan is redone."""
         self.state = RobotState.from_sim(self.sim, self.robot)
         self.sensed = self.state if self.obs_delay is None else dataclasses.replace(
             self.state, **RobotState.proprioception(*self.obs_delay.delayed(), self.robot))
         feet_b = self.actions_stage.kin.forward(self.state.q)
         self.foot_pos_w = feet_b @ self.state.base_rot.transpose(0, 2, 1) + self.state.base_pos[:, None]
-        self.foot_scan, self.foot_normals = self.obs_builder.foot_scan(self.foot_pos_w, self.terrain)
+        self._scan_terrain(env_ids)
+
+    def _scan_terrain(self, env_ids: np.ndarray | None = None) -> None:
+        """`foot_scan` and `foot_normals` around the feet of all envs, or of `env_ids` (the others' are kept)."""
+        if env_ids is None or len(env_ids) == self.num_envs:
+            self.foot_scan, self.foot_normals = self.obs_builder.foot_scan(self.foot_pos_w, self.terrain)
+            return
+        scan, normals = self.obs_builder.foot_scan(self.foot_pos_w[env_ids], self.terrain, env_ids)
+        self.foot_scan, self.foot_normals = self.foot_scan.copy(), self.foot_normals.copy()
+        self.foot_scan[env_ids], self.foot_normals[env_ids] = scan, normals
 
     def _measured_q(self) -> np.ndarray:
         """Joint positions as the encoders report them (with the episode's bias, if randomized)."""
@@ -281,7 +291,7 @@ class LeggedEnv(VecEnv):
         self._ep_yaw_err[env_ids] = 0.0
         for v in self._ep_sums.values():
             v[env_ids] = 0.0
-        self._read_state()
+        self._read_state(env_ids)
 
     # ------------------------------------------------------------------ training-loop hooks
     def set_external_force(self, force: np.ndarray) -> None:

@@ -20,6 +20,10 @@
   teacher-compare  teacher benchmark runs side by side at equal wall time and equal env steps (a markdown table
              of every acceptance row, ✓ where it holds, and one plot panel per row); a run's --lineage (training
              before it, e.g. the flat teacher's fine-tune onto the actuator net) counts toward its clock and steps.
+  finetune-curve  a target-world fine-tune (train_student_rl.py with target.enabled) against robot time: the student
+             it started from and the run's checkpoints on flat ground with random commands in the run's own world
+             (another MJCF through the deploy runner, or our model with the run's drive), several seeds; a table,
+             a JSON report and a plot of success and lin / yaw error vs robot time.
   symmetry   how far a teacher is from a mirror-symmetric policy on a short rollout of its own training env:
              |pi(mirror o) - mirror pi(o)| / |pi(o)| per mirror (legged_lbc/learning/symmetry.py).
   inference  per-step latency of an exported ONNX policy on one thread: the network alone (onnxruntime), the
@@ -36,6 +40,7 @@ Examples:
   python scripts/benchmark.py teacher-soup --run-dir runs/bench_teacher --last 8 --upto 3075 --json soup.json
   python scripts/benchmark.py teacher-compare --run base=runs/bt_base.json --run c1=runs/bt_c1 \\
       --lineage c1=943,6.1e6 --at-h 1,2 --at-steps 15e6,25e6 --plot compare.png
+  python scripts/benchmark.py finetune-curve --run-dir runs/student_rl_menagerie --every 2 --plot curve.png
   python scripts/benchmark.py symmetry --policy export/anymal_c/teacher_flat.pt --json symmetry.json
   python scripts/benchmark.py distributed --num-envs 256 --iterations 8 --rounds 2 --json dist.json
   python scripts/benchmark.py inference --policy export/anymal_c/teacher_rough.onnx --json inference.json
@@ -276,6 +281,15 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--at-steps", default="", help="env step counts to compare at, comma-separated (e.g. 15e6,25e6)")
     c.add_argument("--plot", help="write the success-vs-wall-time panels here (PNG)")
     c.add_argument("--out", help="also write the markdown table here")
+    f = sub.add_parser("finetune-curve", help="a target-world fine-tune's tracking vs robot time")
+    f.add_argument("--run-dir", required=True, help="the folder of a train_student_rl.py run with target.enabled")
+    f.add_argument("--every", type=int, default=1, help="evaluate every N-th checkpoint (the last always)")
+    f.add_argument("--seeds", default="123,1,2", help="evaluation seeds, comma-separated")
+    f.add_argument("--episodes", type=int, default=16, help="episodes per seed")
+    f.add_argument("--seconds", type=float, default=10.0, help="episode length [s]")
+    f.add_argument("--plot", help="write the curve here (PNG)")
+    f.add_argument("--out", help="also write the markdown table here")
+    f.add_argument("--json", help="also write the result here")
     y = sub.add_parser("symmetry", help="how far a teacher is from a mirror-symmetric policy")
     y.add_argument("--policy", required=True, help="a teacher checkpoint (.pt)")
     y.add_argument("--mode", default="lr_fb", help="lr or lr_fb (the front-back copy is refused on stairs)")
@@ -364,6 +378,21 @@ def main(argv: list[str] | None = None) -> int:
         return teacher_compare(args, c)
     elif args.cmd == "symmetry":
         out = bench_symmetry(args)
+    elif args.cmd == "finetune-curve":
+        from legged_lbc.config import ConfigError
+        from legged_lbc.eval.finetune_curve import finetune_curve, markdown, plot
+
+        seeds = [int(x) for x in _floats(args.seeds, "--seeds", f)]
+        try:
+            out = finetune_curve(args.run_dir, args.every, tuple(seeds), args.episodes, args.seconds)
+        except ConfigError as exc:
+            f.error(str(exc))
+        table = markdown(out)
+        print(table)
+        if args.out:
+            Path(args.out).write_text(table + "\n")
+        if args.plot:
+            out["plot"] = str(plot(out, args.plot))
     elif args.cmd == "distributed":
         from legged_lbc.learning.dist_benchmark import bench_distributed
 

@@ -82,6 +82,7 @@ def main() -> int:
         }) + "\n")
         log.flush()
 
+    finished = False
     try:
         if args.kind == "teacher":
             from legged_lbc.learning.training import TrainConfig, train
@@ -93,10 +94,11 @@ def main() -> int:
 
             train_student(load_student_config(None, args.overrides), Path(args.run_dir), on_iteration=on_iteration,
                           runner_holder=holder)
+        finished = True
     except KeyboardInterrupt:
         return 130
     finally:
-        distributed.close()
+        distributed.close(synchronize=finished)
     return 0
 
 

@@ -257,3 +257,44 @@ def test_a_target_world_missing_joints_or_rewarding_contacts_is_refused(student_
         load_student_rl_config(TARGET, [*SMALL, "env.rewards.weights.body_collision=-1.0"], student=str(student_ckpt))
     with pytest.raises(ConfigError, match="target.robot_time_s .* must be > 0"):
         load_student_rl_config(TARGET, [*SMALL, "target.robot_time_s=0"], student=str(student_ckpt))
+
+
+def test_finetune_curve_evaluates_the_start_and_each_checkpoint_in_the_runs_world_against_robot_time(
+        student_ckpt, tmp_path, capsys):
+    import json
+
+    from legged_lbc.eval.evaluation import evaluate_checkpoint
+    from legged_lbc.eval.finetune_curve import finetune_curve
+    from legged_lbc.learning.policy import checkpoint_train_config
+
+    run = tmp_path / "run"
+    small = [*SMALL, "env.actuator.type=pd", "save_interval=1", "algorithm.warmup_max_iterations=1",
+             "target.robot_time_s=1.28"]   # 4 envs x 8 steps x 0.02 s = 0.64 s of robot time per iteration
+    train = subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "train_student_rl.py"), "--config", str(TARGET),
+                            "--student", str(student_ckpt), "--run-dir", str(run), *small],
+                           capture_output=True, text=True, timeout=300)
+    assert train.returncode == 0, train.stderr[-2000:]
+    report = finetune_curve(run, seeds=(1, 2), episodes=2, seconds=1.0, progress=False)
+    points = report["points"]
+    assert [p["iteration"] for p in points] == [-1, 0, 1]
+    assert [p["robot_time_s"] for p in points] == pytest.approx([0.0, 0.64, 1.28])
+    env_cfg = checkpoint_train_config(run / "model_1.pt").env
+    assert env_cfg.actuator.type == "pd"
+    for point, path in zip(points, (student_ckpt, run / "model_0.pt", run / "model_1.pt")):
+        for seed in (1, 2):   # each point is the policy evaluated in the run's world (flat, random commands, nominal)
+            direct = evaluate_checkpoint(path, env_cfg, 2, 1.0, seed, "flat", nominal=True)
+            assert point["seeds"][str(seed)]["mean_lin_vel_error"] == pytest.approx(direct.mean_lin_vel_error)
+    # the script: a table, the JSON report; a run folder that is not a target-world fine-tune is refused in one line
+    out = tmp_path / "curve.json"
+    sys.path.insert(0, str(REPO_ROOT / "scripts"))
+    from benchmark import main as bench
+
+    assert bench(["finetune-curve", "--run-dir", str(run), "--seeds", "1", "--episodes", "2", "--seconds", "1",
+                  "--json", str(out)]) == 0
+    assert "| start | 0.00 |" in capsys.readouterr().out and len(json.loads(out.read_text())["points"]) == 3
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "plain" / "config.yaml").write_text((run / "config.yaml").read_text().replace(
+        "enabled: true\n  robot_time_s", "enabled: false\n  robot_time_s"))
+    with pytest.raises(SystemExit):
+        bench(["finetune-curve", "--run-dir", str(tmp_path / "plain")])
+    assert "is not a target-world fine-tune" in capsys.readouterr().err

@@ -162,9 +162,13 @@ def barrier(ctx: DistContext | None = None) -> None:
         dist.barrier()
 
 
-def close() -> None:
-    """Leave the process group (at the end of a script)."""
+def close(synchronize: bool = False) -> None:
+    """Leave the process group (at the end of a script). `synchronize` (after a run every rank finished): wait
+    for all ranks first, so that no rank tears its gloo connections down while a peer still uses them (a rank
+    exiting early has crashed the other with "terminate called without an active exception")."""
     if dist.is_initialized():
+        if synchronize:
+            dist.barrier()
         dist.destroy_process_group()
 
 

@@ -235,10 +235,10 @@ class MjcfWorldEnv(EstimateRewardEnv):
         ground = self.terrain_stage.query.ground_under(ids, centre[:, :, :2], r.foot_radius)
         return np.maximum((ground + drop - (centre[..., 2] - r.foot_radius)).max(axis=1), 0.0)
 
-    def _read_state(self) -> None:
+    def _read_state(self, env_ids: np.ndarray | None = None) -> None:
         """The other model's state in our base frame (what the robot senses: no delay), our kinematic foot points
-        and the terrain scan around them."""
+        and the terrain scan around them (`env_ids`: only theirs is redone, as `LeggedEnv._read_state`)."""
         self.state = self.sensed = foreign_state(self.sim, self.robot)
         feet_b = self.actions_stage.kin.forward(self.state.q)
         self.foot_pos_w = feet_b @ self.state.base_rot.transpose(0, 2, 1) + self.state.base_pos[:, None]
-        self.foot_scan, self.foot_normals = self.obs_builder.foot_scan(self.foot_pos_w, self.terrain)
+        self._scan_terrain(env_ids)

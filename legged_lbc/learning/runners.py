@@ -195,15 +195,17 @@ def run_training(ctx, run_dir: Path, cfg, resume: bool, time_limit_min: float | 
             (run_dir / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
         print(f"run dir: {run_dir}" + (f" ({ctx.world_size} processes, {ctx.backend})" if ctx.enabled else ""))
     distributed.STOP.install(ctx, None if time_limit_min is None else 60.0 * time_limit_min)
+    finished = False
     try:
         train_fn()
+        finished = True
     except KeyboardInterrupt:   # torchrun's exit code: rank 0 reports the interruption
         return 130 if ctx.is_main else 0
     except (ConfigError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     finally:
-        distributed.close()
+        distributed.close(synchronize=finished)
     return 0
 
 

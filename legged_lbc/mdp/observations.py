@@ -38,15 +38,16 @@ class ObservationBuilder:
         self.pos_err_hist = np.concatenate([self.pos_err_hist[:, 1:], (q_target - q)[:, None]], axis=1)
 
     @staticmethod
-    def foot_scan(foot_pos_w: np.ndarray, terrain: TerrainQuery) -> tuple[np.ndarray, np.ndarray]:
+    def foot_scan(foot_pos_w: np.ndarray, terrain: TerrainQuery,
+                  env_ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Foot height above the terrain at the scan points around each foot (N, 4 × 9), unclipped, and the
-        terrain normals under the feet (N, 4 × 3)."""
+        terrain normals under the feet (N, 4 × 3); with `env_ids` (n,), `foot_pos_w` (n, 4, 3) of those envs."""
         from legged_lbc.terrain.queries import foot_scan_points
 
         n = foot_pos_w.shape[0]
         pts = foot_scan_points(foot_pos_w[:, :, :2], SCAN_RADIUS, SCAN_POINTS)  # (N, 4, 9, 2)
-        h = terrain.height_at(pts.reshape(n, -1, 2)).reshape(n, foot_pos_w.shape[1], -1)
-        normals = terrain.normal_at(foot_pos_w[:, :, :2])
+        h = terrain.height_at(pts.reshape(n, -1, 2), env_ids).reshape(n, foot_pos_w.shape[1], -1)
+        normals = terrain.normal_at(foot_pos_w[:, :, :2], env_ids)
         return (foot_pos_w[:, :, 2:3] - h).reshape(n, -1), normals.reshape(n, -1)
 
     def compute(self, state: RobotState, commands: np.ndarray, phase_features: np.ndarray, frequencies: np.ndarray,

@@ -85,6 +85,8 @@ class ParticleFilterCurriculum:
         self.replay: collections.deque[tuple[int, ...]] = collections.deque(maxlen=self.cfg.replay_size)
         self.counts = {"updates": 0, "replays": 0, "transitions": 0, "guided": 0, "moves_considered": 0}
         self.history: list[dict[str, Any]] = []
+        self._param_stats: dict[str, float] = {}
+        self._param_stats_of: np.ndarray | None = None   # the particle array `_param_stats` was computed from
         self._last_stats: dict[str, float] = {"desirable": float("nan"), "traversability": float("nan"),
                                               "records": 0.0}
 
@@ -210,12 +212,17 @@ class ParticleFilterCurriculum:
                         ).reshape(self.cfg.n_particle, len(self.names))
 
     def stats(self) -> dict[str, float]:
-        """Per-parameter particle mean/std, last update's desirable share, mean Tr, counters."""
-        vals = self.param_values()
-        out: dict[str, float] = {}
-        for j, n in enumerate(self.names):
-            out[f"{n}/mean"] = float(vals[:, j].mean())
-            out[f"{n}/std"] = float(vals[:, j].std())
+        """Per-parameter particle mean/std, last update's desirable share, mean Tr, counters. The particle part
+        is computed once per particle set (the env logs these on every step that ends an episode; the particles
+        change only when an update or a restored state replaces `particles`)."""
+        if self._param_stats_of is not self.particles:
+            vals = self.param_values()
+            self._param_stats = {}
+            for j, n in enumerate(self.names):
+                self._param_stats[f"{n}/mean"] = float(vals[:, j].mean())
+                self._param_stats[f"{n}/std"] = float(vals[:, j].std())
+            self._param_stats_of = self.particles
+        out: dict[str, float] = dict(self._param_stats)
         out.update(self._last_stats)
         out.update({k: float(v) for k, v in self.counts.items()})
         out["replay_size"] = float(len(self.replay))

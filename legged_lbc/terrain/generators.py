@@ -90,6 +90,8 @@ def flat(rng: np.random.Generator, tile_size: float = 8.0, cell_size: float = 0.
 PERLIN_GRADIENTS = np.array([(1, 1), (-1, 1), (1, -1), (-1, -1), (1, 0), (-1, 0), (1, 0), (-1, 0),
                              (0, 1), (0, -1), (0, 1), (0, -1), (1, 1), (0, -1), (-1, 1), (0, -1)], dtype=np.float64)
 """Ken Perlin's 16 improved-noise gradients in the z = 0 plane (raisim's `PerlinNoise::Grad` sampled at z = 0)."""
+_GRADIENT_X = np.ascontiguousarray(PERLIN_GRADIENTS[:, 0])
+_GRADIENT_Y = np.ascontiguousarray(PERLIN_GRADIENTS[:, 1])
 
 
 def _fade(t: np.ndarray) -> np.ndarray:
@@ -104,16 +106,19 @@ def perlin_noise(rng: np.random.Generator, xs: np.ndarray, ys: np.ndarray, frequ
     v = (ys - ys[0]) * frequency + rng.uniform(0, 1)
     iu, iv = np.floor(u).astype(int), np.floor(v).astype(int)
     fu, fv = u - iu, v - iv
-    grad = PERLIN_GRADIENTS[rng.integers(0, len(PERLIN_GRADIENTS), size=(iv.max() + 2, iu.max() + 2))]
+    which = rng.integers(0, len(PERLIN_GRADIENTS), size=(iv.max() + 2, iu.max() + 2))
 
     def corner(du: int, dv: int) -> np.ndarray:
-        """Dot product of the lattice corner (iu + du, iv + dv)'s gradient with the offset to each vertex."""
-        g = grad[(iv + dv)[:, None], (iu + du)[None, :]]
-        return g[..., 0] * (fu - du)[None, :] + g[..., 1] * (fv - dv)[:, None]
+        """Dot product of the lattice corner (iu + du, iv + dv)'s gradient with the offset to each vertex (the
+        corner's gradient index gathered rows first, then columns: a 2-D fancy index of the whole grid is ~8x
+        slower)."""
+        g = which[iv + dv][:, iu + du]
+        return _GRADIENT_X[g] * (fu - du)[None, :] + _GRADIENT_Y[g] * (fv - dv)[:, None]
 
     su, sv = _fade(fu)[None, :], _fade(fv)[:, None]
-    bottom = corner(0, 0) + su * (corner(1, 0) - corner(0, 0))
-    top = corner(0, 1) + su * (corner(1, 1) - corner(0, 1))
+    c00, c10, c01, c11 = corner(0, 0), corner(1, 0), corner(0, 1), corner(1, 1)
+    bottom = c00 + su * (c10 - c00)
+    top = c01 + su * (c11 - c01)
     return bottom + sv * (top - bottom)
 
 

@@ -42,8 +42,9 @@ def _axis(coord: np.ndarray, lo: np.ndarray | float, inv: np.ndarray | float, n:
 
 
 def _cells(heights: np.ndarray, cell_size: float | np.ndarray, origin: np.ndarray | Sequence[float],
-           xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
-    """Flat height array, flat index of each point's (r, c) corner, cols, and fractional offsets tx, ty."""
+           xy: np.ndarray, tile_ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
+    """Flat height array, flat index of each point's (r, c) corner, cols, and fractional offsets tx, ty.
+    `tile_ids` (n,): xy (n, K, 2) lies on these tiles of `heights` (cell_size and origin given for them)."""
     if heights.ndim == 2:
         heights = heights[None]
     n_tiles, rows, cols = heights.shape
@@ -60,7 +61,9 @@ def _cells(heights: np.ndarray, cell_size: float | np.ndarray, origin: np.ndarra
     base = iy
     base *= cols
     base += ix
-    if n_tiles > 1:
+    if tile_ids is not None:
+        base += (np.asarray(tile_ids, dtype=np.intp) * (rows * cols))[:, None]
+    elif n_tiles > 1:
         if n_tiles != xy.shape[0]:
             raise ValueError(f"{n_tiles} tiles for {xy.shape[0]} envs")
         base += (np.arange(n_tiles, dtype=np.intp) * (rows * cols))[:, None]
@@ -78,10 +81,11 @@ def _corners(flat: np.ndarray, base: np.ndarray, cols: int) -> np.ndarray:
 
 
 def height_at(heights: np.ndarray, cell_size: float | np.ndarray, origin: np.ndarray | Sequence[float],
-              xy: np.ndarray) -> np.ndarray:
+              xy: np.ndarray, tile_ids: np.ndarray | None = None) -> np.ndarray:
     """Bilinear terrain height (N, K) at points xy (N, K, 2) on tiles heights (N, R, C) or one (R, C).
-    `cell_size` is a scalar or (N,), `origin` (2,) or (N, 2). The result has the dtype of `heights`."""
-    flat, base, cols, tx, ty = _cells(heights, cell_size, origin, xy)
+    `cell_size` is a scalar or (N,), `origin` (2,) or (N, 2). The result has the dtype of `heights`.
+    `tile_ids` (n,): the points (n, K, 2) lie on these of the tiles (cell_size and origin (n,) / (n, 2) theirs)."""
+    flat, base, cols, tx, ty = _cells(heights, cell_size, origin, xy, tile_ids)
     h = _corners(flat, base, cols)           # in place below, to avoid temporaries (allocation is slow here)
     h[1] -= h[0]
     h[1] *= tx
@@ -96,12 +100,12 @@ def height_at(heights: np.ndarray, cell_size: float | np.ndarray, origin: np.nda
 
 
 def normal_at(heights: np.ndarray, cell_size: float | np.ndarray, origin: np.ndarray | Sequence[float],
-              xy: np.ndarray, delta: float | None = None) -> np.ndarray:
+              xy: np.ndarray, delta: float | None = None, tile_ids: np.ndarray | None = None) -> np.ndarray:
     """Unit terrain normal (N, K, 3) at xy (N, K, 2). With `delta=None` the gradient is the finite difference
     of the cell's vertices (exact for the bilinear surface); with `delta` (m) it is a central difference of
     `height_at` at +-delta, a smoother estimate across step edges."""
     if delta is None:
-        flat, base, cols, tx, ty = _cells(heights, cell_size, origin, xy)
+        flat, base, cols, tx, ty = _cells(heights, cell_size, origin, xy, tile_ids)
         h00, h01, h10, h11 = _corners(flat, base, cols).astype(np.float64, copy=False)
         cs = np.asarray(cell_size, dtype=np.float64)
         inv = 1.0 / cs[:, None] if cs.ndim == 1 else 1.0 / float(cs)
@@ -120,7 +124,7 @@ def normal_at(heights: np.ndarray, cell_size: float | np.ndarray, origin: np.nda
         xy = np.asarray(xy, dtype=np.float64)
         offsets = np.array([[delta, 0.0], [-delta, 0.0], [0.0, delta], [0.0, -delta]])
         pts = (xy[:, :, None, :] + offsets).reshape(xy.shape[0], -1, 2)
-        h = height_at(heights, cell_size, origin, pts).reshape(xy.shape[0], xy.shape[1], 4)
+        h = height_at(heights, cell_size, origin, pts, tile_ids).reshape(xy.shape[0], xy.shape[1], 4)
         gx = (h[..., 0] - h[..., 1]) / (2 * delta)
         gy = (h[..., 2] - h[..., 3]) / (2 * delta)
     inv_norm = 1.0 / np.sqrt(gx * gx + gy * gy + 1.0)
@@ -163,11 +167,15 @@ class HeightfieldTerrain:
         self.cell_size[env_id] = hf.cell_size
         self.origin[env_id] = hf.origin
 
-    def height_at(self, xy: np.ndarray) -> np.ndarray:
-        return height_at(self.heights, self.cell_size, self.origin, xy)
+    def height_at(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> np.ndarray:
+        if env_ids is None:
+            return height_at(self.heights, self.cell_size, self.origin, xy)
+        return height_at(self.heights, self.cell_size[env_ids], self.origin[env_ids], xy, tile_ids=env_ids)
 
-    def normal_at(self, xy: np.ndarray) -> np.ndarray:
-        return normal_at(self.heights, self.cell_size, self.origin, xy)
+    def normal_at(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> np.ndarray:
+        if env_ids is None:
+            return normal_at(self.heights, self.cell_size, self.origin, xy)
+        return normal_at(self.heights, self.cell_size[env_ids], self.origin[env_ids], xy, tile_ids=env_ids)
 
     def ground_under(self, env_ids: np.ndarray, centres: np.ndarray, radius: np.ndarray | float) -> np.ndarray:
         """(n, F) the highest ground of envs `env_ids` under F discs: centres (n, F, 2), radii `radius` (F,) or a
@@ -175,27 +183,27 @@ class HeightfieldTerrain:
         rim = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
         r = np.broadcast_to(np.asarray(radius, dtype=float), centres.shape[1:2])
         pts = (centres[:, :, None] + r[None, :, None, None] * rim).reshape(len(env_ids), -1, 2)
-        ground = height_at(self.heights[env_ids], self.cell_size[env_ids], self.origin[env_ids], pts)
+        ground = self.height_at(pts, np.asarray(env_ids))
         return ground.reshape(len(env_ids), centres.shape[1], -1).max(axis=2)
 
 
 class TerrainQuery(Protocol):
-    """Vectorized terrain lookups for all envs (each env may own its own tile)."""
+    """Vectorized terrain lookups for all envs (each env may own its own tile), or for the envs `env_ids`."""
 
-    def height_at(self, xy: np.ndarray) -> np.ndarray:
-        """(N, K, 2) world xy → (N, K) terrain height."""
+    def height_at(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> np.ndarray:
+        """(N, K, 2) world xy → (N, K) terrain height; with `env_ids` (n,), xy (n, K, 2) of those envs."""
 
-    def normal_at(self, xy: np.ndarray) -> np.ndarray:
-        """(N, K, 2) world xy → (N, K, 3) unit surface normals."""
+    def normal_at(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> np.ndarray:
+        """(N, K, 2) world xy → (N, K, 3) unit surface normals; `env_ids` as in `height_at`."""
 
 
 class FlatTerrain:
     """An infinite plane at z = 0."""
 
-    def height_at(self, xy: np.ndarray) -> np.ndarray:
+    def height_at(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> np.ndarray:
         return np.zeros(xy.shape[:-1])
 
-    def normal_at(self, xy: np.ndarray) -> np.ndarray:
+    def normal_at(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> np.ndarray:
         n = np.zeros(xy.shape[:-1] + (3,))
         n[..., 2] = 1.0
         return n
