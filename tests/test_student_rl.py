@@ -298,3 +298,36 @@ def test_finetune_curve_evaluates_the_start_and_each_checkpoint_in_the_runs_worl
     with pytest.raises(SystemExit):
         bench(["finetune-curve", "--run-dir", str(tmp_path / "plain")])
     assert "is not a target-world fine-tune" in capsys.readouterr().err
+
+
+def test_the_anchor_term_holds_the_actor_near_the_frozen_start_student(student_ckpt):
+    from legged_lbc.learning.target_world import EstimateRewardEnv
+
+    def drift(weight: float) -> tuple[float, StudentRLRunner]:
+        """Mean |mu - mu_start| over the envs' last windows after four iterations at `weight`."""
+        import copy
+
+        torch.manual_seed(0)
+        cfg = load_student_rl_config(TARGET, [*SMALL, "env.actuator.type=pd", "algorithm.warmup_max_iterations=1",
+                                              f"algorithm.anchor_weight={weight}", "algorithm.learning_rate=3e-3",
+                                              "algorithm.schedule=fixed"], student=str(student_ckpt))
+        runner = StudentRLRunner(EstimateRewardEnv(cfg.env), cfg, None)
+        runner.init_student(str(student_ckpt))
+        start = copy.deepcopy(runner.alg.actor)
+        runner.learn(4)                                        # one warm-up, three actor updates
+        window = torch.from_numpy(runner.env.observation_history())
+        first = torch.zeros(window.shape[:2], dtype=torch.bool)
+        with torch.no_grad():
+            moved = float((runner.alg.actor.act_sequence(window, first)[0]
+                           - start.act_sequence(window, first)[0]).abs().mean())
+        _close(runner)
+        return moved, runner
+
+    free, plain = drift(0.0)
+    held, anchored = drift(100.0)
+    assert plain.alg.anchor is None and anchored.alg.anchor is not None
+    anchor = anchored.alg.anchor
+    assert not any(p.requires_grad for p in anchor.parameters())
+    weights = Checkpoint.load(student_ckpt).weights   # the anchor is the start student, unchanged by the updates
+    assert all(torch.equal(anchor.state_dict()[k], v) for k, v in weights.items())
+    assert 0.0 < held < 0.5 * free, (held, free)   # the anchor halves the drift at least

@@ -14,6 +14,9 @@ critic frozen and λ = 0), extending rsl_rl's `PPO` (its rollout, time-out boots
   λ = `warmup_lam` returns; then the actor learns with the configured λ;
 - an imitation term w·‖μ − ā‖² toward the teacher's actions, w annealing linearly from `imitation_weight` to 0
   over `imitation_anneal_iterations` actor updates;
+- an anchor term w·‖μ − μ₀‖² toward the actions of the student the run started from (a frozen copy, `anchor`,
+  on the same sequences), constant `anchor_weight`: what a deployed robot has in place of a teacher, so that
+  skills its rewards cannot see (in the target world: foot clearance on stairs) are not unlearned;
 - under torchrun the gradients are averaged over the ranks (rsl_rl's bucketed all-reduce) before clipping.
 """
 
@@ -44,7 +47,8 @@ class StudentPPO(PPO):
     def __init__(self, actor: nn.Module, critic: nn.Module, storage: RolloutStorage, teacher: nn.Module | None = None,
                  critic_mode: str = "frozen", critic_learning_rate: float = 3e-4, warmup_ev: float = 0.5,
                  warmup_max_iterations: int = 20, warmup_lam: float = 0.95, imitation_weight: float = 1.0,
-                 imitation_anneal_iterations: int = 100, learning_rate: float = 1e-4, **ppo_kwargs) -> None:
+                 imitation_anneal_iterations: int = 100, anchor_weight: float = 0.0, learning_rate: float = 1e-4,
+                 **ppo_kwargs) -> None:
         if critic_mode not in CRITIC_MODES:
             raise ValueError(f"critic_mode '{critic_mode}' is unknown; valid: {list(CRITIC_MODES)}")
         super().__init__(actor, critic, storage, learning_rate=learning_rate, **ppo_kwargs)
@@ -55,6 +59,9 @@ class StudentPPO(PPO):
         self.warmup_ev, self.warmup_max_iterations, self.warmup_lam = warmup_ev, warmup_max_iterations, warmup_lam
         self.policy_lam = self.lam
         self.imitation_weight0, self.imitation_anneal_iterations = imitation_weight, imitation_anneal_iterations
+        self.anchor_weight = anchor_weight
+        self.anchor: nn.Module | None = None
+        """The frozen start student of the anchor term (set by the runner when `anchor_weight` > 0)."""
         self.optimizer = torch.optim.Adam([
             {"params": [p for p in actor.parameters() if p.requires_grad], "lr": learning_rate},
             {"params": list(critic.parameters()), "lr": critic_learning_rate}])
@@ -129,11 +136,16 @@ class StudentPPO(PPO):
         advantages, returns, values = (per_env(x)[..., 0] for x in (st.advantages, st.returns, st.values))
         critic_in = {g: per_env(obs[g]) for g in self.critic.obs_groups}                        # (N, T, D_g)
         w_imit = 0.0 if warming else self.imitation_weight
-        target = None
+        target = anchor = None
         if w_imit > 0.0:
             with torch.no_grad():
                 target = per_env(self.teacher(obs.flatten(0, 1)).view(t, n, -1))
-        sums = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0, "imitation": 0.0, "kl": 0.0}
+        if self.anchor_weight > 0.0 and not warming:
+            if self.anchor is None:
+                raise RuntimeError("StudentPPO.anchor is not set (anchor_weight > 0: the runner sets the start student)")
+            with torch.no_grad():
+                anchor = self.anchor.act_sequence(seq, starts)[0]
+        sums = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0, "imitation": 0.0, "anchor": 0.0, "kl": 0.0}
         count = 0
         for _ in range(self.num_learning_epochs):
             for ids in torch.randperm(n, device=frames.device).chunk(self.num_mini_batches):
@@ -159,6 +171,10 @@ class StudentPPO(PPO):
                         imitation = nn.functional.mse_loss(mean, target[ids])
                         loss = loss + w_imit * imitation
                         sums["imitation"] += imitation.item()
+                    if anchor is not None:
+                        anchor_loss = nn.functional.mse_loss(mean, anchor[ids])
+                        loss = loss + self.anchor_weight * anchor_loss
+                        sums["anchor"] += anchor_loss.item()
                     sums["surrogate"] += surrogate.item()
                     sums["entropy"] += entropy.mean().item()
                     sums["kl"] += kl.item()

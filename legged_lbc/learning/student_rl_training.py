@@ -15,6 +15,7 @@ model of the robot (`mjcf_world.py`)."""
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -68,12 +69,17 @@ class StudentRLAlgorithmConfig:
     """Weight of ‖μ − ā‖² toward the teacher's actions at the first actor update."""
     imitation_anneal_iterations: int = 100
     """Actor updates over which the imitation weight falls linearly to 0 (≤ 0: constant)."""
+    anchor_weight: float = 0.0
+    """Weight of ‖μ − μ₀‖² toward the actions of the student the run started from (`student`, frozen), constant;
+    0: off. In the target world, where no teacher exists, it keeps what the rewards cannot see."""
 
     def validate(self) -> None:
         if self.critic_mode not in CRITIC_MODES:
             raise ConfigError(f"algorithm.critic_mode '{self.critic_mode}' is unknown; valid: {list(CRITIC_MODES)}")
         if self.init_std <= 0:
             raise ConfigError(f"algorithm.init_std must be > 0, got {self.init_std}")
+        if self.anchor_weight < 0:
+            raise ConfigError(f"algorithm.anchor_weight must be >= 0 (0: off), got {self.anchor_weight}")
 
 
 @dataclass
@@ -204,10 +210,20 @@ class StudentRLRunner(CheckpointedRunner, OnPolicyRunner):
             self.alg.load({"student_state_dict": ckpt.weights}, {"student": True}, strict=True)
         except RuntimeError as exc:
             raise CheckpointError(f"student '{path}' does not match the student model of this config: {exc}") from exc
+        self.set_anchor(path)
         critic = self.alg.critic
         if self.alg.sequence_critic:   # the history critic: the actor's normalization and encoder, a fresh head
             critic.obs_normalizer.load_state_dict(self.alg.actor.obs_normalizer.state_dict())
             critic.encoder.load_state_dict(self.alg.actor.encoder.state_dict())
+
+    def set_anchor(self, path: str) -> None:
+        """With `anchor_weight` > 0: a frozen copy of the actor holding the weights of student `path` (the run's start
+        student, also on resume) for the anchor term."""
+        if self.alg.anchor_weight <= 0.0:
+            return
+        anchor = copy.deepcopy(self.alg._raw_actor)
+        anchor.load_state_dict(Checkpoint.load(path).require_kind(STUDENT).weights, strict=True)
+        self.alg.anchor = anchor.eval().requires_grad_(False)
 
 
 def report_critic_check(it: int, stats: dict) -> None:
@@ -248,6 +264,7 @@ def train_student_rl(cfg: StudentRLTrainConfig, run_dir: Path, resume: bool = Fa
         runner_holder["runner"] = runner
     if resume:
         resume_latest(runner, run_dir)
+        runner.set_anchor(resolve_path(cfg.student))
     else:
         if not cfg.target.enabled:
             runner.load_teacher(resolve_path(cfg.teacher))
