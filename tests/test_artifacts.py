@@ -15,10 +15,15 @@ from artifact_checks import export_to, onnx_export_mismatch, reference_inputs, s
 
 EXPORT = REPO_ROOT / "export" / "anymal_c"
 SHIPPED_ONNX = {"student": (EXPORT / "student.onnx", EXPORT / "student.pt"),
-                "teacher_rough": (EXPORT / "teacher_rough.onnx", EXPORT / "teacher_rough.pt")}
+                "teacher_rough": (EXPORT / "teacher_rough.onnx", EXPORT / "teacher_rough.pt"),
+                "student_anydrive_lstm": (EXPORT / "finetuned/student_anydrive_lstm.onnx",
+                                          EXPORT / "finetuned/student_anydrive_lstm.pt")}
+NEEDS_REFERENCE = {"student_anydrive_lstm": REPO_ROOT.parent / "shared/reference/actuators/anydrive_v3_lstm.pt"}
+"""Shipped policies whose env (their target world's drive) reads a file of ../shared/reference: checked where it is."""
 REQUIRED = [EXPORT / n for n in ("teacher_flat.pt", "teacher_rough.pt", "teacher_rough.onnx", "student.pt",
                                  "student.onnx", "baselines/student_dagger_300.pt", "baselines/student_bc_300.pt",
-                                 "actuators/sea_fit.pt", "PROVENANCE.md")]
+                                 "actuators/sea_fit.pt", "PROVENANCE.md", "finetuned/student_anydrive_lstm.pt",
+                                 "finetuned/student_anydrive_lstm.onnx", "finetuned/PROVENANCE.md")]
 """Artifacts the tests read; also checked where the tree is not a git checkout."""
 
 
@@ -52,6 +57,9 @@ def shipped(request, tmp_path_factory):
     """(shipped ONNX, its checkpoint, a fresh export of that checkpoint, inputs to compare them on)."""
     onnx_path, ckpt = SHIPPED_ONNX[request.param]
     assert onnx_path.is_file(), f"{onnx_path.relative_to(REPO_ROOT)} is missing"
+    needed = NEEDS_REFERENCE.get(request.param)
+    if needed is not None and not needed.is_file():
+        pytest.skip(f"{request.param}'s env reads {needed}, which is absent here")
     fresh = export_to(ckpt, tmp_path_factory.mktemp(request.param) / "fresh.onnx")
     return onnx_path, ckpt, fresh, reference_inputs(ckpt)
 
