@@ -30,3 +30,5 @@ algorithm:
   warmup_ev: 0.5
   warmup_max_iterations: 10
   imitation_weight: 0.0       # no teacher
+  anchor_weight: 1.0          # |mu - mu_0|^2 toward the start student's actions: without it the fine-tune on the
+                              # ANYdrive LSTM unlearned stairs (randomized 0.95 -> 0.64; docs/design.md §8.2)
