@@ -8,6 +8,9 @@ seeds — and reports success, lin and yaw error against robot time:
 - in another MJCF (`target.mjcf`, e.g. Menagerie's ANYmal C) each checkpoint is exported to ONNX and run through
   the deploy runner in that model (`sim2sim.run_sim2sim`), as a deployed student would run there;
 - in our model with another drive (`target.mjcf` unset) the checkpoint runs in the run's env (its drive, nominal).
+
+Robot time of checkpoint `model_<i>.pt` is (i + 1) iterations × steps × envs × the policy step, as the run logs it
+(`Perf/robot_time_s`) for one process; a run under torchrun spent its ranks' number times that.
 """
 
 from __future__ import annotations
