@@ -170,7 +170,7 @@ def test_a_budget_of_zero_is_refused_in_one_line(student_ckpt, args, message, ca
 def test_sigkill_during_student_rl_loses_at_most_one_interval_and_resume_continues(student_ckpt, tmp_path):
     run = tmp_path / "run"
     script = str(REPO_ROOT / "scripts" / "train_student_rl.py")
-    small = [*SMALL, "save_interval=1", "algorithm.warmup_max_iterations=1"]
+    small = [*SMALL, "save_interval=1", "algorithm.warmup_max_iterations=1", "algorithm.anchor_weight=1.0"]  # resumed too
     proc = subprocess.Popen([sys.executable, script, "--student", str(student_ckpt), "--run-dir", str(run), *small,
                              "max_iterations=1000"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
