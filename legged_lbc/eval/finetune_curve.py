@@ -146,6 +146,6 @@ def plot(report: dict, path: str | Path) -> Path:
     ax2.set_xlabel("robot time [h]")
     ax2.set_ylabel("success")
     ax2.grid(alpha=0.3)
-    fig.suptitle(f"fine-tune in {Path(str(report['world'])).name if report['world'].endswith('.xml') else report['world']}",
-                 fontsize=9)
+    world = str(report["world"])
+    fig.suptitle(f"fine-tune in {Path(world).name if world.endswith('.xml') else world}", fontsize=9)
     return save_plot(fig, path)

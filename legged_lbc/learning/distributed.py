@@ -164,8 +164,9 @@ def barrier(ctx: DistContext | None = None) -> None:
 
 def close(synchronize: bool = False) -> None:
     """Leave the process group (at the end of a script). `synchronize` (after a run every rank finished): wait
-    for all ranks first, so that no rank tears its gloo connections down while a peer still uses them (a rank
-    exiting early has crashed the other with "terminate called without an active exception")."""
+    for all ranks first, so that no rank tears its gloo connections down while a peer still uses them (a
+    suspected cause of an intermittent "terminate called without an active exception" at the end of two-rank
+    runs)."""
     if dist.is_initialized():
         if synchronize:
             dist.barrier()

@@ -46,8 +46,9 @@ class ObservationBuilder:
 
         n = foot_pos_w.shape[0]
         pts = foot_scan_points(foot_pos_w[:, :, :2], SCAN_RADIUS, SCAN_POINTS)  # (N, 4, 9, 2)
-        h = terrain.height_at(pts.reshape(n, -1, 2), env_ids).reshape(n, foot_pos_w.shape[1], -1)
-        normals = terrain.normal_at(foot_pos_w[:, :, :2], env_ids)
+        sub = () if env_ids is None else (env_ids,)    # a query of all envs needs no env_ids support
+        h = terrain.height_at(pts.reshape(n, -1, 2), *sub).reshape(n, foot_pos_w.shape[1], -1)
+        normals = terrain.normal_at(foot_pos_w[:, :, :2], *sub)
         return (foot_pos_w[:, :, 2:3] - h).reshape(n, -1), normals.reshape(n, -1)
 
     def compute(self, state: RobotState, commands: np.ndarray, phase_features: np.ndarray, frequencies: np.ndarray,
