@@ -210,19 +210,19 @@ class StudentRLRunner(CheckpointedRunner, OnPolicyRunner):
             self.alg.load({"student_state_dict": ckpt.weights}, {"student": True}, strict=True)
         except RuntimeError as exc:
             raise CheckpointError(f"student '{path}' does not match the student model of this config: {exc}") from exc
-        self.set_anchor(path)
+        self.set_anchor(ckpt.weights)
         critic = self.alg.critic
         if self.alg.sequence_critic:   # the history critic: the actor's normalization and encoder, a fresh head
             critic.obs_normalizer.load_state_dict(self.alg.actor.obs_normalizer.state_dict())
             critic.encoder.load_state_dict(self.alg.actor.encoder.state_dict())
 
-    def set_anchor(self, path: str) -> None:
-        """With `anchor_weight` > 0: a frozen copy of the actor holding the weights of student `path` (the run's start
-        student, also on resume) for the anchor term."""
+    def set_anchor(self, weights: dict) -> None:
+        """With `anchor_weight` > 0: a frozen copy of the actor holding the start student's `weights` (also on
+        resume) for the anchor term."""
         if self.alg.anchor_weight <= 0.0:
             return
         anchor = copy.deepcopy(self.alg._raw_actor)
-        anchor.load_state_dict(Checkpoint.load(path).require_kind(STUDENT).weights, strict=True)
+        anchor.load_state_dict(weights, strict=True)
         self.alg.anchor = anchor.eval().requires_grad_(False)
 
 
@@ -264,7 +264,7 @@ def train_student_rl(cfg: StudentRLTrainConfig, run_dir: Path, resume: bool = Fa
         runner_holder["runner"] = runner
     if resume:
         resume_latest(runner, run_dir)
-        runner.set_anchor(resolve_path(cfg.student))
+        runner.set_anchor(Checkpoint.load(resolve_path(cfg.student)).require_kind(STUDENT).weights)
     else:
         if not cfg.target.enabled:
             runner.load_teacher(resolve_path(cfg.teacher))
