@@ -53,7 +53,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 from legged_lbc import REPO_ROOT  # first: it sets up threading before torch loads (see legged_lbc/__init__.py)
@@ -86,86 +85,6 @@ def bench_symmetry(args: argparse.Namespace) -> dict:
                 "steps": args.steps, "samples": len(samples), "cpu": cpu_name(),
                 "note": "|pi(M o) - M pi(o)| / |pi(o)| over envs, averaged over the sampled steps (0: symmetric); "
                         "_frequency / _residual: the FTG action's 4 frequency offsets and 12 foot residuals"})
-    return out
-
-
-def bench_inference(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict:
-    """Latency per policy step [ms] of the ONNX network, the runner's whole step and PyTorch, one thread each,
-    measured in alternating rounds so that background load hits all three alike."""
-    import os
-
-    from legged_lbc.deploy.contract import ContractError, STUDENT
-    from legged_lbc.deploy.export import load_torch_policy, sha256_file
-    from legged_lbc.deploy.runner import PolicyRunner
-    from legged_lbc.learning.checkpoint import CheckpointError
-
-    try:
-        runner = PolicyRunner(args.policy, num_robots=args.batch)
-    except (ContractError, FileNotFoundError) as exc:
-        parser.error(str(exc))
-    meta = runner.meta
-    ckpt = Path(args.checkpoint) if args.checkpoint else Path(args.policy).parent / meta["checkpoint"]
-    if not ckpt.is_file():
-        parser.error(f"the PyTorch checkpoint '{ckpt}' the ONNX file was exported from is not there; pass --checkpoint")
-    if sha256_file(ckpt) != meta["checkpoint_sha256"]:
-        parser.error(f"checkpoint '{ckpt}' is not the one '{args.policy}' was exported from (sha256 differs)")
-    try:
-        policy = load_torch_policy(ckpt)
-    except CheckpointError as exc:
-        parser.error(str(exc))
-    torch.set_num_threads(1)
-    b, rng = args.batch, np.random.default_rng(0)
-    # Readings of a robot trotting in place: default pose + small joint motion, level base, a forward command.
-    q0 = np.tile(runner.default_joint_pos, (b, 1))
-    quat, cmd = np.tile([1.0, 0.0, 0.0, 0.0], (b, 1)), np.tile([0.5, 0.0, 0.0], (b, 1))
-    priv = {}
-    if meta.kind != STUDENT:
-        priv = {"privileged": rng.standard_normal((b, runner.privileged_dim)).astype(np.float32) * 0.1}
-
-    def readings(t: int):
-        return (q0 + 0.05 * np.sin(0.3 * t), np.full((b, 12), 0.1 * np.cos(0.3 * t)), quat,
-                np.zeros((b, 3)), np.zeros((b, 3)), cmd)
-
-    for t in range(max(args.warmup, meta.window)):
-        runner.step(*readings(t), **priv)
-    feeds = {"history": runner.window()} if meta.kind == STUDENT else {"policy": runner.observation, **priv}
-    torch_inputs = [torch.from_numpy(np.ascontiguousarray(feeds[n])) for n in policy.input_names]
-    samples = {"onnx": [], "runner": [], "torch": []}
-    clock = time.perf_counter
-    rounds = max(1, args.rounds)
-    per_round = max(1, args.steps // rounds)
-    step_t = args.warmup
-    with torch.inference_mode():
-        for _ in range(5):
-            policy.module(*torch_inputs)
-        for _ in range(rounds):
-            for _ in range(per_round):
-                t0 = clock()
-                runner.session.run(["actions", "latent"], feeds)
-                samples["onnx"].append(clock() - t0)
-            for _ in range(per_round):
-                r = readings(step_t)
-                step_t += 1
-                t0 = clock()
-                runner.step(*r, **priv)
-                samples["runner"].append(clock() - t0)
-            for _ in range(per_round):
-                t0 = clock()
-                policy.module(*torch_inputs)
-                samples["torch"].append(clock() - t0)
-    out: dict = {}
-    for name, v in samples.items():
-        ms = np.asarray(v) * 1e3
-        out[f"{name}_ms_per_step"] = float(np.median(ms))
-        out[f"{name}_ms_per_step_p99"] = float(np.percentile(ms, 99))
-    out.update({
-        "policy": str(args.policy), "kind": meta.kind, "batch": b, "window": meta.window,
-        "input_shape": list(next(iter(feeds.values())).shape), "steps_per_measure": per_round * rounds,
-        "rounds": rounds, "threads": 1, "load_average_1min": os.getloadavg()[0], "cpu": cpu_name(),
-        "note": "onnx: InferenceSession.run alone (1 intra-op thread, no spinning); runner: PolicyRunner.step "
-                "(checks, observation, history, network, FTG + IK); torch: the checkpoint's export graph "
-                "(student: act_window) under inference_mode, torch.set_num_threads(1); alternating rounds",
-    })
     return out
 
 
@@ -414,7 +333,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.train_iterations:
             out.update(seconds_per_iteration(args.policy, args.train_iterations, args.num_envs))
     elif args.cmd == "inference":
-        out = bench_inference(args, i)
+        from legged_lbc.config import ConfigError
+        from legged_lbc.eval.inference_benchmark import bench_inference
+
+        try:
+            out = bench_inference(args.policy, args.checkpoint, args.batch, args.steps, args.rounds, args.warmup)
+        except ConfigError as exc:
+            i.error(str(exc))
     else:
         from legged_lbc.eval.walk_benchmark import bench_walk
 
