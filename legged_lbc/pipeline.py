@@ -134,10 +134,13 @@ def stage_command(stage: str, run: Path, preset: Preset, nproc: int = 1) -> list
 
 
 def _finish_training(stage: str, run: Path) -> None:
-    """Copy the training's last checkpoint to the stage's output (atomically)."""
+    """Copy the training's output to the stage's output (atomically): its `soup.pt` where the config averages its
+    last checkpoints (`soup_last`), else its last checkpoint."""
     from legged_lbc.learning.checkpoint import Checkpoint, save_checkpoint
+    from legged_lbc.learning.soup import SOUP
 
-    last = _latest(run / stage)
+    soup = run / stage / SOUP
+    last = soup if soup.is_file() else _latest(run / stage)
     if last is None:
         raise RuntimeError(f"stage {stage}: the training wrote no checkpoint (see {run / 'logs' / (stage + '.log')})")
     data = {k: v for k, v in Checkpoint.load(last).data.items() if k not in ("optimizer_state_dict", "teacher_state_dict")}

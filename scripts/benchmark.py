@@ -177,8 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--run-dir", help="keep the run's checkpoints and TensorBoard logs here (default: a temp dir)")
     t.add_argument("--resume", action="store_true", help="continue the interrupted run in --run-dir from its last "
                    "checkpoint (same options); its clock resumes at that checkpoint's training time")
-    t.add_argument("--soup", type=int, default=0, metavar="N", help="if the rows did not hold: average the last N "
-                   "checkpoints and check that (0: off)")
+    t.add_argument("--soup", type=int, metavar="N", help="if the rows did not hold: average the last N "
+                   "checkpoints and check that (0: off; default: the config's soup_last)")
     t.add_argument("--plot", help="write the success-vs-wall-time plot here (PNG)")
     t.add_argument("--json", help="also write the result here")
     t.add_argument("overrides", nargs="*", help="config overrides key.sub=value (e.g. ppo.symmetry=lr)")
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             t.error(f"--time-limit-h must be > 0 hours, got {args.time_limit_h}")
         if min(args.eval_every, args.episodes, args.confirm_episodes) < 1 or not args.seconds > 0:
             t.error("--eval-every, --episodes and --confirm-episodes must be >= 1 and --seconds > 0")
-        if args.soup < 0 or args.soup == 1:
+        if args.soup is not None and (args.soup < 0 or args.soup == 1):
             t.error(f"--soup must be 0 (off) or >= 2 checkpoints, got {args.soup}")
         args.init_from = None if args.init_from == "none" else args.init_from
         if args.resume:
@@ -276,7 +276,8 @@ def main(argv: list[str] | None = None) -> int:
         out = bench_teacher(args)
     elif args.cmd == "teacher-soup":
         from legged_lbc.config import ConfigError
-        from legged_lbc.eval.teacher_benchmark import run_checkpoints, select_rows, soup_step
+        from legged_lbc.eval.teacher_benchmark import select_rows, soup_step
+        from legged_lbc.learning.checkpoint import run_checkpoints
         from legged_lbc.learning.checkpoint import CheckpointError
         from legged_lbc.learning.policy import checkpoint_train_config
 

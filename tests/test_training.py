@@ -222,3 +222,22 @@ def test_greedy_score_mixes_randomized_and_nominal_evaluations(monkeypatch, caps
     assert score(REPO_ROOT / "export/anymal_c/teacher_rough.pt") == pytest.approx((0.5 + 0.5 + 0.9) / 3)
     assert calls == [("hills", False, 8, 7), ("flat", False, 8, 7), ("hills", True, 8, 7)]
     assert "hills (nominal) 0.900" in capsys.readouterr().out
+
+
+def test_a_run_with_soup_last_ends_with_the_average_of_its_last_checkpoints(tmp_path):
+    """`soup_last: 2`: when the run ends, soup.pt in the run folder is the weight mean of its last two checkpoints
+    (and resumable checkpoints are still model_<iteration>.pt only); soup_last 1 is refused with one line."""
+    from legged_lbc.config import ConfigError
+    from legged_lbc.learning.soup import SOUP
+
+    run = tmp_path / "run"
+    train(_cfg("max_iterations=3", "soup_last=2"), run)
+    soup, a, b = (Checkpoint.load(run / n).data for n in (SOUP, "model_1.pt", "model_2.pt"))
+    assert soup["infos"]["averaged_from"] == [str(run / "model_1.pt"), str(run / "model_2.pt")]
+    moved = [k for k, v in a["actor_state_dict"].items() if v.is_floating_point() and not torch.equal(v, b["actor_state_dict"][k])]
+    assert moved, "the two checkpoints are identical: the test cannot tell an average from a copy"
+    for k in moved:
+        assert torch.allclose(soup["actor_state_dict"][k], (a["actor_state_dict"][k] + b["actor_state_dict"][k]) / 2)
+    assert latest_checkpoint(run).name == "model_2.pt"
+    with pytest.raises(ConfigError, match="soup_last must be 0"):
+        _cfg("soup_last=1")

@@ -22,8 +22,7 @@ import numpy as np
 import yaml
 
 from legged_lbc.config import ConfigError
-from legged_lbc.eval.teacher_benchmark import run_checkpoints
-from legged_lbc.learning.checkpoint import Checkpoint
+from legged_lbc.learning.checkpoint import Checkpoint, run_checkpoints
 
 
 def run_config(run_dir: str | Path):

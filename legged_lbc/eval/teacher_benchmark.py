@@ -25,9 +25,9 @@ from legged_lbc.eval.compare import PROTOCOLS
 from legged_lbc.eval.evaluation import eval_env_config, evaluate
 from legged_lbc.eval.teacher_compare import save_plot
 from legged_lbc.files import write_atomic
-from legged_lbc.learning.checkpoint import save_checkpoint
+from legged_lbc.learning.checkpoint import CheckpointError
 from legged_lbc.learning.policy import load_policy
-from legged_lbc.learning.soup import average_checkpoints
+from legged_lbc.learning.soup import SOUP, soup_run
 from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 from legged_lbc.provenance import cpu_name, git_commit
 
@@ -107,28 +107,16 @@ def load_state(run_dir: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
-SOUP = "soup.pt"
-"""In the run folder: the uniform average of its last checkpoints (`--soup N`)."""
-
-
-def run_checkpoints(run_dir: str | Path, upto: int | None = None) -> list[Path]:
-    """The run's model_<iteration>.pt files in iteration order, those after iteration `upto` left out."""
-    found = sorted((int(p.stem.split("_")[1]), p) for p in Path(run_dir).glob("model_*.pt")
-                   if p.stem.split("_")[1].isdigit())
-    return [p for it, p in found if upto is None or it <= upto]
-
-
 def soup_step(run_dir: str | Path, env_cfg, rows: tuple[AcceptanceRow, ...], last: int, upto: int | None,
               episodes: int, confirm_episodes: int, seconds: float, eval_seed: int, confirm_seed: int) -> dict:
     """The benchmark's last step: average the run's last `last` checkpoints up to iteration `upto` into
     `run_dir/soup.pt` (Wortsman et al. 2022; docs/design.md §7), check the rows on the evaluation seed and, if
     they all hold, confirm them on the confirmation seed. ConfigError if the run has fewer checkpoints."""
-    paths = run_checkpoints(run_dir, upto)[-last:]
-    if len(paths) < max(last, 2):
-        raise ConfigError(f"a soup of {last} checkpoints: '{run_dir}' holds {len(paths)} up to iteration {upto}; "
-                          f"average fewer or train longer (checkpoints every save_interval iterations)")
+    try:
+        paths = soup_run(run_dir, last, upto)   # on the training clock: it is part of the recipe
+    except CheckpointError as exc:
+        raise ConfigError(str(exc)) from None
     soup_path = Path(run_dir) / SOUP
-    save_checkpoint(average_checkpoints(paths), soup_path)   # on the training clock: it is part of the recipe
     t0 = time.perf_counter()
     out = {"ingredients": [p.name for p in paths], "checkpoint": str(soup_path), "confirmation": None,
            "results": evaluate_rows(str(soup_path), env_cfg, rows, episodes, seconds, eval_seed)}
@@ -149,6 +137,8 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     run in `args.run_dir` continues from its last checkpoint: its training clock resumes at the time that
     checkpoint had cost, and the time spent after it before the interruption is reported as `lost_train_s`."""
     cfg = load_config(TrainConfig, args.config, ["max_iterations=1000000"] + list(args.overrides))
+    soup_n = cfg.soup_last if getattr(args, "soup", None) is None else args.soup
+    cfg.soup_last = 0   # the benchmark takes the soup step itself, with its checks
     rows = select_rows(args.rows)
     commit = git_commit()   # the code this process runs (HEAD may move while it trains)
     limit_s = args.time_limit_h * 3600.0
@@ -236,7 +226,6 @@ def bench_teacher(args: argparse.Namespace) -> dict:
                   init_from=None if resume else args.init_from)
         except _Stop:
             pass
-        soup_n = getattr(args, "soup", 0)
         if soup_n and not out["held"]:
             last_it = max(int(k) for k in state["clock"])
             out["soup"] = soup_step(run_dir, cfg.env, rows, soup_n, last_it, args.episodes, args.confirm_episodes,

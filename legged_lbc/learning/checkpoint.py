@@ -197,10 +197,16 @@ def remove_partial_writes(run_dir: str | Path) -> list[Path]:
     return _remove_partial(run_dir, "*.pt*.tmp")
 
 
+def run_checkpoints(run_dir: str | Path, upto: int | None = None) -> list[Path]:
+    """The run folder's model_<iteration>.pt files in iteration order, those after iteration `upto` left out."""
+    found = sorted((int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt")
+                   if (m := re.fullmatch(r"model_(\d+)\.pt", p.name)))
+    return [p for it, p in found if upto is None or it <= upto]
+
+
 def latest_checkpoint(run_dir: str | Path) -> Path:
     """The model_<iteration>.pt with the highest iteration in a run folder."""
-    run_dir = Path(run_dir)
-    found = [(int(m.group(1)), p) for p in run_dir.glob("model_*.pt") if (m := re.fullmatch(r"model_(\d+)\.pt", p.name))]
+    found = run_checkpoints(run_dir)
     if not found:
         raise CheckpointError(f"no checkpoint model_<iteration>.pt in '{run_dir}' to resume from")
-    return max(found)[1]
+    return found[-1]

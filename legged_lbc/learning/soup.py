@@ -9,7 +9,11 @@ from typing import Callable
 
 import torch
 
-from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError
+from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, run_checkpoints, save_checkpoint
+
+SOUP = "soup.pt"
+"""In a run folder: the uniform average of its last checkpoints (a training's `soup_last`, the teacher benchmark's
+`--soup N`)."""
 
 
 def average_checkpoints(paths: list[str | Path]) -> dict:
@@ -35,6 +39,19 @@ def average_checkpoints(paths: list[str | Path]) -> dict:
     updates = {"averaged_from": [str(p) for p in paths], **({"learning_rate": min(lrs)} if lrs else {})}
     out["infos"] = ckpts[-1].with_infos(**updates)["infos"]
     return out
+
+
+def soup_run(run_dir: str | Path, last: int, upto: int | None = None, at_least: int | None = None) -> list[Path]:
+    """Average the run folder's last `last` checkpoints (up to iteration `upto`) into `run_dir/soup.pt`; returns
+    the ingredients. CheckpointError if it holds fewer than `at_least` (default: `last`) or fewer than two."""
+    paths = run_checkpoints(run_dir, upto)[-last:]
+    need = max(last if at_least is None else at_least, 2)
+    if len(paths) < need:
+        within = f" up to iteration {upto}" if upto is not None else ""
+        raise CheckpointError(f"a soup of {last} checkpoints: '{run_dir}' holds {len(paths)}{within}; average "
+                              f"fewer or train longer (checkpoints every save_interval iterations)")
+    save_checkpoint(average_checkpoints(paths), Path(run_dir) / SOUP)
+    return paths
 
 
 def greedy_soup(paths: list[str | Path], score: Callable[[Path], float],

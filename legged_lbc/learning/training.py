@@ -14,6 +14,7 @@ from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import TEACHER, Checkpoint
 from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
                                          seed_everything, update_on_all_cores)
+from legged_lbc.learning.soup import SOUP, soup_run
 from legged_lbc.learning.symmetry import SymmetryAugmentation, check_mode
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
@@ -70,6 +71,9 @@ class TrainConfig:
     max_iterations: int = 300
     num_steps_per_env: int = 24
     save_interval: int = 10
+    soup_last: int = 0
+    """When the run ends (its last iteration or its time limit), average its last N checkpoints into
+    `soup.pt` in the run folder, the run's output (Wortsman et al. 2022; docs/design.md §7); 0: off."""
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     model: TeacherModelConfig = field(default_factory=TeacherModelConfig)
@@ -77,6 +81,8 @@ class TrainConfig:
     def validate(self) -> None:
         if self.save_interval < 1:
             raise ConfigError(f"save_interval must be >= 1, got {self.save_interval}")
+        if self.soup_last < 0 or self.soup_last == 1:
+            raise ConfigError(f"soup_last must be 0 (off) or >= 2 checkpoints, got {self.soup_last}")
 
 
 def rsl_rl_config(cfg: TrainConfig) -> dict:
@@ -213,4 +219,14 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
             print(f"initialised from {init_from} (learning rate {runner.alg.learning_rate:.2g}; "
                   f"{'its' if kept else 'a fresh'} terrain curriculum)")
     learn(runner, env, run_dir, cfg.max_iterations)
+    if cfg.soup_last and distributed.context().is_main:
+        finish_with_soup(run_dir, cfg.soup_last)
     return runner
+
+
+def finish_with_soup(run_dir: Path, last: int) -> Path:
+    """The run's last step: `run_dir/soup.pt`, the uniform average of its last `last` checkpoints (fewer, at least
+    two, if a short run saved fewer)."""
+    paths = soup_run(run_dir, last, at_least=2)
+    print(f"soup of {len(paths)} checkpoints ({paths[0].name}..{paths[-1].name}): {Path(run_dir) / SOUP}", flush=True)
+    return Path(run_dir) / SOUP
