@@ -14,6 +14,7 @@ rewards, terminations.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -311,7 +312,7 @@ class LeggedEnv(VecEnv):
         `by_type`: filters may come from another mix of the same terrain types); a no-op without a curriculum."""
         self.terrain_stage.load_state_dict(state, restart_at, by_type)
 
-    def save_curriculum_plots(self, folder) -> list:
+    def save_curriculum_plots(self, folder: str | Path) -> list[Path]:
         """PNGs of the curriculum's particle history (none without a curriculum)."""
         return self.terrain_stage.save_plots(folder)
 

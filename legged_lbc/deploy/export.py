@@ -22,6 +22,7 @@ import re
 import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import onnx
@@ -36,6 +37,11 @@ from legged_lbc.deploy import contract
 from legged_lbc.learning.checkpoint import STUDENT, Checkpoint, CheckpointError
 from legged_lbc.mdp.history import PADDING_RULE
 from legged_lbc.sim.kinematics import LegKinematics
+
+if TYPE_CHECKING:
+    import onnxruntime
+
+    from legged_lbc.env import LeggedEnv
 
 OPSET = 18
 TOLERANCE = 1e-5
@@ -169,7 +175,7 @@ def training_commit(path: str | Path) -> tuple[str, str]:
 
 
 # ---------------------------------------------------------------------------------------------- metadata
-def build_metadata(policy: TorchPolicy, env) -> dict:
+def build_metadata(policy: TorchPolicy, env: LeggedEnv) -> dict:
     """The contract's metadata for `policy`, read from the env it was trained in (robot, layout, kinematics)."""
     cfg, ckpt, robot = policy.config, policy.checkpoint, env.robot
     env_cfg = cfg.env
@@ -207,7 +213,7 @@ def build_metadata(policy: TorchPolicy, env) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- inputs
-def rollout_inputs(policy: TorchPolicy, env, steps: int) -> list[np.ndarray]:
+def rollout_inputs(policy: TorchPolicy, env: LeggedEnv, steps: int) -> list[np.ndarray]:
     """The graph inputs (float32, (steps × N, ...) each) seen in a `steps`-step rollout of the policy in `env`."""
     recorded: list[list[np.ndarray]] = [[] for _ in policy.input_names]
     obs = env.get_observations()
@@ -241,7 +247,8 @@ def random_inputs(policy: TorchPolicy, batch: int, rng: np.random.Generator) -> 
     return out
 
 
-def compare(session, policy: TorchPolicy, inputs: list[np.ndarray], chunk: int = 256) -> float:
+def compare(session: onnxruntime.InferenceSession, policy: TorchPolicy, inputs: list[np.ndarray],
+            chunk: int = 256) -> float:
     """Largest |onnxruntime − PyTorch| over actions and latents (inputs split into batches of `chunk`)."""
     worst = 0.0
     for i in range(0, inputs[0].shape[0], chunk):

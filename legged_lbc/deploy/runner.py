@@ -172,7 +172,7 @@ class PolicyRunner:
             raise ValueError(f"robot ids {r.tolist()} out of range for {self.num_robots} robots")
         return r
 
-    def reset(self, robots=None, phases: np.ndarray | None = None) -> None:
+    def reset(self, robots: np.ndarray | None = None, phases: np.ndarray | None = None) -> None:
         """Start new episodes for `robots` (None: all; a (B,) bool mask or ids): empty joint histories, zero last
         action, the window re-padded from the next frame, FTG phases by the metadata's `initial_phase` rule or
         the given `phases` (n, 4) / (4,) [rad], legs LF, RF, LH, RH."""
@@ -210,8 +210,8 @@ class PolicyRunner:
                               f"values); no joint targets computed")
         return a
 
-    def step(self, joint_pos, joint_vel, base_quat, base_ang_vel, base_lin_vel, command,
-             privileged=None) -> np.ndarray:
+    def step(self, joint_pos: np.ndarray, joint_vel: np.ndarray, base_quat: np.ndarray, base_ang_vel: np.ndarray,
+             base_lin_vel: np.ndarray, command: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
         """One policy step from raw readings, all (B, ...) float arrays ((...,) accepted for one robot):
         joint_pos, joint_vel (B, 12) [rad, rad/s] canonical order (`joint_names`); base_quat (B, 4) IMU
         orientation, wxyz, base → world; base_ang_vel (B, 3) [rad/s] and base_lin_vel (B, 3) [m/s] in the base

@@ -19,6 +19,7 @@ Isaac Lab's play configs do: no domain randomization and each terrain tile at it
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -101,8 +102,8 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
     return cfg
 
 
-def evaluate_checkpoint(path, base: EnvConfig, episodes: int, seconds: float, seed: int, terrain: str | None = None,
-                        command: tuple[float, float, float] | None = None, push: float = 0.0,
+def evaluate_checkpoint(path: str | Path, base: EnvConfig, episodes: int, seconds: float, seed: int,
+                        terrain: str | None = None, command: tuple[float, float, float] | None = None, push: float = 0.0,
                         hold_heading: bool = True, nominal: bool = False,
                         adjust: Callable[[EnvConfig], None] | None = None, push_duration_s: float = PUSH_DURATION_S,
                         make_policy: Callable[[LeggedEnv], Callable] | None = None) -> EvalResult:

@@ -16,11 +16,13 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.env import LeggedEnv
+from legged_lbc.env_config import EnvConfig
 from legged_lbc.eval.compare import PROTOCOLS
 from legged_lbc.eval.evaluation import eval_env_config, evaluate
 from legged_lbc.eval.teacher_compare import save_plot
@@ -71,8 +73,8 @@ def select_rows(names: list[str] | None) -> tuple[AcceptanceRow, ...]:
     return tuple(known[n] for n in names)
 
 
-def evaluate_rows(policy, env_cfg, rows: tuple[AcceptanceRow, ...], episodes: int, seconds: float,
-                  seed: int) -> list[dict]:
+def evaluate_rows(policy: str | Callable, env_cfg: EnvConfig, rows: tuple[AcceptanceRow, ...], episodes: int,
+                  seconds: float, seed: int) -> list[dict]:
     """Every (row, protocol) check on fresh seeded episodes: success rate, whether it holds, the metrics.
     `policy` is a policy callable or a checkpoint file (loaded for each check's env)."""
     out = []
@@ -107,7 +109,7 @@ def load_state(run_dir: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
-def soup_step(run_dir: str | Path, env_cfg, rows: tuple[AcceptanceRow, ...], last: int, upto: int | None,
+def soup_step(run_dir: str | Path, env_cfg: EnvConfig, rows: tuple[AcceptanceRow, ...], last: int, upto: int | None,
               episodes: int, confirm_episodes: int, seconds: float, eval_seed: int, confirm_seed: int) -> dict:
     """The benchmark's last step: average the run's last `last` checkpoints up to iteration `upto` into
     `run_dir/soup.pt` (Wortsman et al. 2022; docs/design.md §7), check the rows on the evaluation seed and, if

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import torch
 from rsl_rl.utils import resolve_class
@@ -12,10 +12,15 @@ from tensordict import TensorDict
 from legged_lbc.config import load_config
 from legged_lbc.learning.checkpoint import STUDENT, Checkpoint, CheckpointError
 
+if TYPE_CHECKING:
+    from legged_lbc.env import LeggedEnv
+    from legged_lbc.learning.student_training import StudentTrainConfig
+    from legged_lbc.learning.training import TrainConfig
+
 Policy = Callable[[TensorDict], torch.Tensor]
 
 
-def checkpoint_train_config(path: str | Path, overrides: list[str] | None = None):
+def checkpoint_train_config(path: str | Path, overrides: list[str] | None = None) -> TrainConfig | StudentTrainConfig:
     """The training config a checkpoint was made with (stored inside it; a TrainConfig for a teacher, a
     StudentTrainConfig for a student), with optional overrides. Its `.env` builds the env the policy runs in."""
     from legged_lbc.learning.student_training import StudentTrainConfig
@@ -26,7 +31,7 @@ def checkpoint_train_config(path: str | Path, overrides: list[str] | None = None
     return load_config(cls, data=ckpt.config, overrides=overrides)
 
 
-def load_policy(path: str | Path, env) -> Policy:
+def load_policy(path: str | Path, env: LeggedEnv) -> Policy:
     """A deterministic policy for `env` from a teacher or student checkpoint, loaded weights-only. A student runs
     streaming: before each call, envs whose episode just started (episode length 0) get their window re-padded
     from their first frame."""

@@ -9,7 +9,7 @@ import io
 import random
 import time
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import torch
@@ -22,6 +22,13 @@ from legged_lbc.config import ConfigError
 from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import (Checkpoint, CheckpointError, latest_checkpoint, make_infos,
                                            remove_partial_writes, save_checkpoint)
+
+if TYPE_CHECKING:
+    from rsl_rl.algorithms import PPO
+    from rsl_rl.runners import OnPolicyRunner
+
+    from legged_lbc.env import LeggedEnv
+    from legged_lbc.env_config import EnvConfig
 
 
 def seed_everything(seed: int) -> None:
@@ -70,7 +77,7 @@ class ProgressLogger(Logger):
             self.on_iteration(it, self.last)
 
 
-def attach_progress_logger(runner, env, cfg_dict: dict, total: int,
+def attach_progress_logger(runner: OnPolicyRunner, env: LeggedEnv, cfg_dict: dict, total: int,
                            on_iteration: Callable[[int, dict], None] | None,
                            postfix: Callable[[dict], dict] | None = None) -> None:
     """Replace an rsl_rl runner's logger with a `ProgressLogger`. Each iteration also lets the env's terrain
@@ -94,7 +101,7 @@ def attach_progress_logger(runner, env, cfg_dict: dict, total: int,
         runner.logger.timer = distributed.CollectiveTimer(runner.alg)
 
 
-def update_on_all_cores(alg) -> None:
+def update_on_all_cores(alg: PPO) -> None:
     """The env keeps torch on one thread while it steps (its physics threads need the cores); the algorithm's
     update, which runs while the physics is idle, gets all of the rank's cores (`DistContext.threads`)."""
     update, cores = alg.update, distributed.context().threads
@@ -179,7 +186,7 @@ class CheckpointedRunner:
         return ckpt.infos
 
 
-def run_training(ctx, run_dir: Path, cfg, resume: bool, time_limit_min: float | None,
+def run_training(ctx: distributed.DistContext, run_dir: Path, cfg: object, resume: bool, time_limit_min: float | None,
                  train_fn: Callable[[], object]) -> int:
     """The end of a training script, on every rank: rank 0 makes the run folder (and its config.yaml on a fresh
     run) and names it; the stop request (SIGTERM, Ctrl-C, time limit) is installed; `train_fn()` runs. Returns
@@ -209,7 +216,7 @@ def run_training(ctx, run_dir: Path, cfg, resume: bool, time_limit_min: float | 
     return 0
 
 
-def check_resume(run_dir: Path, env_cfg) -> None:
+def check_resume(run_dir: Path, env_cfg: EnvConfig) -> None:
     """Before any env is built: the run folder has a checkpoint to resume from and its terrain curriculum fits
     `env_cfg` (`CheckpointError` / `ConfigError` with one line otherwise)."""
     from legged_lbc.mdp.terrain_stage import check_curriculum_state
@@ -221,7 +228,7 @@ def check_resume(run_dir: Path, env_cfg) -> None:
         check_curriculum_state(env_cfg.terrain, load_curriculum_config(overrides=overrides), ckpt.curriculum)
 
 
-def resume_latest(runner, run_dir: Path) -> None:
+def resume_latest(runner: OnPolicyRunner, run_dir: Path) -> None:
     """Load the run's latest checkpoint (dropping the temporaries of a killed write first); under torchrun
     rank 0 picks it and every rank loads it (the run folder must be on a filesystem all nodes share)."""
     ctx = distributed.context()
@@ -234,7 +241,7 @@ def resume_latest(runner, run_dir: Path) -> None:
         print(f"resumed from {ckpt} at iteration {runner.current_learning_iteration}")
 
 
-def learn(runner, env, run_dir: Path, max_iterations: int) -> None:
+def learn(runner: OnPolicyRunner, env: LeggedEnv, run_dir: Path, max_iterations: int) -> None:
     """Run the remaining iterations. Ctrl-C or SIGTERM (in a single process at once, under torchrun at the end
     of the iteration all ranks agree on) saves a checkpoint first and raises KeyboardInterrupt; the time limit
     saves one and returns. Only rank 0 saves. The env is closed and the curriculum plots written at the end."""

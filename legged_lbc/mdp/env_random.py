@@ -81,12 +81,14 @@ class EnvRandom:
         bits = self._bits(env_ids, k)
         return ((bits >> _S11).astype(np.float64) * 2.0 ** -53).reshape(len(bits), *shape)
 
-    def uniform(self, env_ids: np.ndarray | None, low=0.0, high=1.0, shape: tuple[int, ...] = ()) -> np.ndarray:
+    def uniform(self, env_ids: np.ndarray | None, low: float | np.ndarray = 0.0, high: float | np.ndarray = 1.0,
+                shape: tuple[int, ...] = ()) -> np.ndarray:
         """Uniform in [low, high) (broadcast against (n, *shape))."""
         u = self.random(env_ids, shape)
         return np.asarray(low) + (np.asarray(high) - np.asarray(low)) * u
 
-    def normal(self, env_ids: np.ndarray | None, mean=0.0, std=1.0, shape: tuple[int, ...] = ()) -> np.ndarray:
+    def normal(self, env_ids: np.ndarray | None, mean: float | np.ndarray = 0.0, std: float | np.ndarray = 1.0,
+               shape: tuple[int, ...] = ()) -> np.ndarray:
         """Gaussian (Box-Muller over two uniforms per number)."""
         shape = tuple(shape)
         u = self.random(env_ids, (2, *shape))

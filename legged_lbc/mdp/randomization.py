@@ -8,6 +8,7 @@ The stage owns `friction` (N, 4) and `external_force` (N, 3), which the privileg
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -16,6 +17,9 @@ from legged_lbc.config import ConfigError
 from legged_lbc.mdp.env_random import EnvRandom
 from legged_lbc.mdp.observation_terms import DEFAULT_NOISE
 from legged_lbc.sim.legs import LEGS, NUM_JOINTS
+
+if TYPE_CHECKING:
+    from legged_lbc.sim.batched import BatchedSim
 
 
 
@@ -276,7 +280,7 @@ class Randomizer:
         if self.foot_solimp is not None:
             m.geom_solimp[feet] = self.foot_solimp[i]
 
-    def step_pushes(self, dt: float, sim) -> None:
+    def step_pushes(self, dt: float, sim: BatchedSim) -> None:
         """Advance the push schedule by one policy step; touches the sim only when a push starts or stops."""
         if not self.cfg.push.enabled:
             return
@@ -298,7 +302,7 @@ class Randomizer:
             self._next_push[start] = np.inf
         sim.set_body_force(self.base_id, self.external_force)
 
-    def set_external_force(self, force: np.ndarray, sim) -> None:
+    def set_external_force(self, force: np.ndarray, sim: BatchedSim) -> None:
         """Hold a world-frame force (N, 3) on every base until changed (evaluation pushes)."""
         self.external_force[:] = force
         sim.set_body_force(self.base_id, self.external_force)

@@ -15,10 +15,14 @@ angular offset enters), σ = ±1 the sign of the KFE axis relative to the HFE ax
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from legged_lbc.sim.legs import JOINTS_PER_LEG, LEGS, NUM_JOINTS
+
+if TYPE_CHECKING:
+    from legged_lbc.sim.robot import Robot
 
 TWO_PI = 2.0 * np.pi
 
@@ -63,7 +67,7 @@ class LegKinematics:
             self._to_leg[3 * leg:3 * leg + 3, 3 * leg:3 * leg + 3] = self.leg_rot[leg].T
 
     @classmethod
-    def from_robot(cls, robot) -> LegKinematics:
+    def from_robot(cls, robot: Robot) -> LegKinematics:
         """Derive the leg geometry from `robot.pinocchio` at the neutral configuration (base at identity)."""
         import pinocchio as pin
 

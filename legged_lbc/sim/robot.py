@@ -11,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -20,6 +21,9 @@ from legged_lbc.sim.assets import find_urdf
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.sim.batched import CALLBACK_USERDATA
 from legged_lbc.sim.legs import LEGS
+
+if TYPE_CHECKING:
+    import pinocchio
 
 ROBOTS_DIR = REPO_ROOT / "robots"
 
@@ -337,7 +341,7 @@ class Robot:
         return np.array([self.model.jnt_range[self.model.joint(n).id] for n in self.cfg.joint_names])
 
     @cached_property
-    def pinocchio(self):
+    def pinocchio(self) -> pinocchio.Model:
         """Pinocchio model of the same URDF with a free-flyer root."""
         import pinocchio as pin
 
