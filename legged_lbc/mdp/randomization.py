@@ -22,7 +22,6 @@ if TYPE_CHECKING:
     from legged_lbc.sim.batched import BatchedSim
 
 
-
 def _check_range(name: str, lo_hi: list[float], positive: bool | None = None) -> None:
     """[low, high] with low <= high; `positive`: True needs low > 0, False low >= 0."""
     if len(lo_hi) != 2 or lo_hi[0] > lo_hi[1]:
