@@ -247,43 +247,37 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--json", help="also write the result here")
     d.add_argument("overrides", nargs="*", help="config overrides key.sub=value")
     args = parser.parse_args(argv)
-    if args.cmd == "teacher":
-        from legged_lbc.config import ConfigError
-        from legged_lbc.eval.teacher_benchmark import bench_teacher, select_rows
+    from legged_lbc.config import ConfigError
+    from legged_lbc.learning.checkpoint import CheckpointError
 
-        if not args.time_limit_h > 0:
-            t.error(f"--time-limit-h must be > 0 hours, got {args.time_limit_h}")
-        if min(args.eval_every, args.episodes, args.confirm_episodes) < 1 or not args.seconds > 0:
-            t.error("--eval-every, --episodes and --confirm-episodes must be >= 1 and --seconds > 0")
-        if args.soup is not None and (args.soup < 0 or args.soup == 1):
-            t.error(f"--soup must be 0 (off) or >= 2 checkpoints, got {args.soup}")
-        args.init_from = None if args.init_from == "none" else args.init_from
-        if args.resume:
-            from legged_lbc.eval.teacher_benchmark import load_state
+    try:   # bad input found past argparse (a config key, a checkpoint): one line, never a traceback
+        if args.cmd == "teacher":
+            from legged_lbc.eval.teacher_benchmark import bench_teacher, select_rows
 
-            if not args.run_dir:
-                t.error("--resume needs the --run-dir of the run to continue")
-            try:
+            if not args.time_limit_h > 0:
+                t.error(f"--time-limit-h must be > 0 hours, got {args.time_limit_h}")
+            if min(args.eval_every, args.episodes, args.confirm_episodes) < 1 or not args.seconds > 0:
+                t.error("--eval-every, --episodes and --confirm-episodes must be >= 1 and --seconds > 0")
+            if args.soup is not None and (args.soup < 0 or args.soup == 1):
+                t.error(f"--soup must be 0 (off) or >= 2 checkpoints, got {args.soup}")
+            args.init_from = None if args.init_from == "none" else args.init_from
+            if args.resume:
+                from legged_lbc.eval.teacher_benchmark import load_state
+
+                if not args.run_dir:
+                    t.error("--resume needs the --run-dir of the run to continue")
                 load_state(args.run_dir)
-            except ConfigError as exc:
-                t.error(str(exc))
-        elif args.init_from and not Path(args.init_from).is_file():
-            t.error(f"--init-from '{args.init_from}' does not exist")
-        try:
+            elif args.init_from and not Path(args.init_from).is_file():
+                t.error(f"--init-from '{args.init_from}' does not exist")
             select_rows(args.rows)
-        except ConfigError as exc:
-            t.error(str(exc))
-        out = bench_teacher(args)
-    elif args.cmd == "teacher-soup":
-        from legged_lbc.config import ConfigError
-        from legged_lbc.eval.teacher_benchmark import select_rows, soup_step
-        from legged_lbc.learning.checkpoint import run_checkpoints
-        from legged_lbc.learning.checkpoint import CheckpointError
-        from legged_lbc.learning.policy import checkpoint_train_config
+            out = bench_teacher(args)
+        elif args.cmd == "teacher-soup":
+            from legged_lbc.eval.teacher_benchmark import select_rows, soup_step
+            from legged_lbc.learning.checkpoint import run_checkpoints
+            from legged_lbc.learning.policy import checkpoint_train_config
 
-        if args.last < 2:
-            s.error(f"--last must be >= 2, got {args.last}")
-        try:
+            if args.last < 2:
+                s.error(f"--last must be >= 2, got {args.last}")
             rows = select_rows(args.rows)
             found = run_checkpoints(args.run_dir, args.upto)
             if not found:
@@ -291,67 +285,63 @@ def main(argv: list[str] | None = None) -> int:
                                   f"{f' up to iteration {args.upto}' if args.upto is not None else ''}")
             out = soup_step(args.run_dir, checkpoint_train_config(found[-1]).env, rows, args.last, args.upto,
                             args.episodes, args.confirm_episodes, args.seconds, args.eval_seed, args.confirm_seed)
-        except (ConfigError, CheckpointError) as exc:
-            s.error(str(exc))
-        out.update(run_dir=str(args.run_dir), upto=args.upto, cpu=cpu_name())
-    elif args.cmd == "teacher-compare":
-        return teacher_compare(args, c)
-    elif args.cmd == "symmetry":
-        out = bench_symmetry(args)
-    elif args.cmd == "finetune-curve":
-        from legged_lbc.config import ConfigError
-        from legged_lbc.eval.finetune_curve import finetune_curve, markdown, plot
+            out.update(run_dir=str(args.run_dir), upto=args.upto, cpu=cpu_name())
+        elif args.cmd == "teacher-compare":
+            return teacher_compare(args, c)
+        elif args.cmd == "symmetry":
+            out = bench_symmetry(args)
+        elif args.cmd == "finetune-curve":
+            from legged_lbc.eval.finetune_curve import finetune_curve, markdown, plot
 
-        seeds = [int(x) for x in _floats(args.seeds, "--seeds", f)]
-        try:
+            seeds = [int(x) for x in _floats(args.seeds, "--seeds", f)]
             out = finetune_curve(args.run_dir, args.every, tuple(seeds), args.episodes, args.seconds)
-        except ConfigError as exc:
-            f.error(str(exc))
-        table = markdown(out)
-        print(table)
-        if args.out:
-            Path(args.out).write_text(table + "\n")
-        if args.plot:
-            out["plot"] = str(plot(out, args.plot))
-    elif args.cmd == "distributed":
-        from legged_lbc.learning.dist_benchmark import bench_distributed
+            table = markdown(out)
+            print(table)
+            if args.out:
+                Path(args.out).write_text(table + "\n")
+            if args.plot:
+                out["plot"] = str(plot(out, args.plot))
+        elif args.cmd == "distributed":
+            from legged_lbc.learning.dist_benchmark import bench_distributed
 
-        if args.num_envs % args.threads:
-            parser.error(f"--num-envs {args.num_envs} is not a multiple of --threads {args.threads}")
-        out = bench_distributed(args)
-    elif args.cmd == "sim":
-        from legged_lbc.eval.sim_benchmark import bench_sim
+            if args.num_envs % args.threads:
+                parser.error(f"--num-envs {args.num_envs} is not a multiple of --threads {args.threads}")
+            from legged_lbc.config import load_config
+            from legged_lbc.learning.training import TrainConfig
 
-        if not 1 <= args.processes <= args.num_envs:
-            p.error(f"--processes must be in 1..--num-envs ({args.num_envs}), got {args.processes}")
-        if args.variant and args.processes > 1:
-            p.error("--variant times both envs in one process; leave out --processes")
-        out = bench_sim(vars(args))
-    elif args.cmd == "rollout":
-        from legged_lbc.eval.rollout_benchmark import rollout_steps_per_s, seconds_per_iteration
+            load_config(TrainConfig, args.config, args.overrides)   # refused here, not inside every rank
+            out = bench_distributed(args)
+        elif args.cmd == "sim":
+            from legged_lbc.eval.sim_benchmark import bench_sim
 
-        out = rollout_steps_per_s(args.policy, args.num_envs, args.steps, args.rounds, args.warmup, args.threads)
-        if args.train_iterations:
-            out.update(seconds_per_iteration(args.policy, args.train_iterations, args.num_envs))
-    elif args.cmd == "inference":
-        from legged_lbc.config import ConfigError
-        from legged_lbc.eval.inference_benchmark import bench_inference
+            if not 1 <= args.processes <= args.num_envs:
+                p.error(f"--processes must be in 1..--num-envs ({args.num_envs}), got {args.processes}")
+            if args.variant and args.processes > 1:
+                p.error("--variant times both envs in one process; leave out --processes")
+            out = bench_sim(vars(args))
+        elif args.cmd == "rollout":
+            from legged_lbc.eval.rollout_benchmark import rollout_steps_per_s, seconds_per_iteration
 
-        try:
+            out = rollout_steps_per_s(args.policy, args.num_envs, args.steps, args.rounds, args.warmup, args.threads)
+            if args.train_iterations:
+                out.update(seconds_per_iteration(args.policy, args.train_iterations, args.num_envs))
+        elif args.cmd == "inference":
+            from legged_lbc.eval.inference_benchmark import bench_inference
+
             out = bench_inference(args.policy, args.checkpoint, args.batch, args.steps, args.rounds, args.warmup)
-        except ConfigError as exc:
-            i.error(str(exc))
-    else:
-        from legged_lbc.eval.walk_benchmark import bench_walk
+        else:
+            from legged_lbc.eval.walk_benchmark import bench_walk
 
-        if args.init_from and not Path(args.init_from).is_file():
-            w.error(f"--init-from '{args.init_from}' does not exist")
+            if args.init_from and not Path(args.init_from).is_file():
+                w.error(f"--init-from '{args.init_from}' does not exist")
 
-        out = bench_walk(args)
-    print(json.dumps(out, indent=2))
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2))
-    return 0
+            out = bench_walk(args)
+        print(json.dumps(out, indent=2))
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=2))
+        return 0
+    except (ConfigError, CheckpointError) as exc:
+        sub.choices[args.cmd].error(str(exc))
 
 
 if __name__ == "__main__":

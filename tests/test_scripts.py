@@ -1,7 +1,8 @@
 """Command-line tools run as a user runs them (subprocesses, small settings): covariate_shift.py (its table and JSON),
 demo.py (one MP4 of the stairs and hills clips), evaluate.py with several policies (a side-by-side table whose
 columns label same-named files by their folder and hold each one's own metrics) and export_policy.py (weights
-only, evaluations, its PROVENANCE.md section, replaced on a re-export). Every script answers --help."""
+only, evaluations, its PROVENANCE.md section, replaced on a re-export). Every script answers --help, and
+benchmark.py refuses a bad config key or checkpoint with one line in every subcommand."""
 
 from __future__ import annotations
 
@@ -66,6 +67,23 @@ def test_scripts_answer_help(name):
 
 
 # ---------------------------------------------------------------------------------------------- covariate shift
+@pytest.mark.parametrize("args, message", [
+    (["sim", "--num-envs", "2", "--variant", "foo=1"], "unknown config key 'foo'"),
+    (["rollout", "--policy", "nonexist.pt"], "checkpoint 'nonexist.pt' does not exist"),
+    (["walk", "ppo.foo=1"], "unknown config key 'ppo.foo'"),
+    (["teacher", "--time-limit-h", "1", "ppo.symmetry=foo"], "ppo.symmetry: unknown mode 'foo'"),
+    (["distributed", "foo.bar=1"], "unknown config key 'foo'"),
+])
+def test_benchmark_refuses_a_bad_config_or_checkpoint_with_one_line(args, message, capsys):
+    """Bad input found past argparse (a config key, a checkpoint path) is one `benchmark.py CMD: error:` line, not a
+    traceback, for every subcommand (the distributed one before it starts its ranks)."""
+    with pytest.raises(SystemExit) as exc:
+        script_main("benchmark")(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and f" {args[0]}: error: " in err[-1] and message in err[-1]
+    assert not any("Traceback" in line for line in err)
+
+
 def test_covariate_shift_writes_each_students_errors_on_both_drivers(tmp_path, capsys):
     """Two students on flat, 4 episodes × 2 s: one row per student, the action MSE with the student driving and with
     the teacher driving (a distilled student is close to the teacher on the teacher's states: measured 0.007-0.011),
