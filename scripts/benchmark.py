@@ -130,7 +130,7 @@ def teacher_compare(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     if args.out:
         Path(args.out).write_text(table + "\n")
     if args.plot:
-        print(f"plot: {plot_compare(runs, args.plot)}")
+        print(f"plot: {plot_compare(runs, args.plot, args.plot_x)}")
     return 0
 
 
@@ -199,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--at-h", default="0.5,1,1.5,2", help="wall times [h] to compare at, comma-separated")
     c.add_argument("--at-steps", default="", help="env step counts to compare at, comma-separated (e.g. 15e6,25e6)")
     c.add_argument("--plot", help="write the success-vs-wall-time panels here (PNG)")
+    c.add_argument("--plot-x", choices=("hours", "steps"), default="hours",
+                   help="the plot's x axis: wall time (runs of one session of a machine) or env steps (any runs)")
     c.add_argument("--out", help="also write the markdown table here")
     f = sub.add_parser("finetune-curve", help="a target-world fine-tune's tracking vs robot time")
     f.add_argument("--run-dir", required=True, help="the folder of a train_student_rl.py run with target.enabled")

@@ -137,7 +137,7 @@ def _report(checks: list[tuple[float, float, float]]) -> dict:
              "metrics": {}}]} for t, n, s in checks]}
 
 
-def test_compare_picks_each_runs_last_check_by_time_and_steps_with_its_lineage(tmp_path, capsys):
+def test_compare_picks_each_runs_last_check_by_time_and_steps_with_its_lineage(tmp_path, capsys, monkeypatch):
     a, b = tmp_path / "a.json", tmp_path / "b"
     a.write_text(json.dumps(_report([(1800, 5e6, 0.1), (3600, 10e6, 0.5), (7200, 20e6, 0.8)])))
     b.mkdir()   # a run in progress: its benchmark_state.json; 1000 s and 2 M steps of lineage before it
@@ -151,6 +151,19 @@ def test_compare_picks_each_runs_last_check_by_time_and_steps_with_its_lineage(t
     # A @10 M: 0.50; B @10 M: the check at 8 M + 2 M steps (0.95, holds)
     assert line == "| stairs 0.12 up (nominal) | 0.50 | 0.30 | 0.80 | — | 0.50 | 0.95✓ |"
     assert (tmp_path / "c.png").stat().st_size > 0
+    from legged_lbc.eval.teacher_compare import load_run, plot_compare
+
+    import matplotlib.axes
+
+    lines, draw = [], matplotlib.axes.Axes.plot
+
+    def recorded(ax, xs, ys, *args, **kwargs):
+        lines.append((list(xs), list(ys)))
+        return draw(ax, xs, ys, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", recorded)
+    plot_compare([load_run("B", b, 1000, 2e6)], tmp_path / "s.png", x="steps")
+    assert lines == [([6.0, 10.0], [0.3, 0.95])]   # env steps [M] with the lineage's 2 M
     # a last check one iteration past the time limit (1441 s of a 0.4 h = 1440 s budget) is the check at 0.4 h
     c = tmp_path / "c.json"
     c.write_text(json.dumps(_report([(720, 1e6, 0.2), (1441, 2e6, 0.6)])))

@@ -82,8 +82,15 @@ def compare_table(runs: list[BenchmarkRun], at_hours: list[float], at_steps: lis
     return "\n".join(lines)
 
 
-def plot_compare(runs: list[BenchmarkRun], path: str | Path) -> Path:
-    """One panel per (row, protocol): success against wall time [h], one line per run; thresholds dotted."""
+PLOT_X = {"hours": "training wall time [h], lineage included", "steps": "env steps [M], lineage included"}
+"""The x axes `plot_compare` draws: wall time compares runs of one session of a machine, env steps any runs."""
+
+
+def plot_compare(runs: list[BenchmarkRun], path: str | Path, x: str = "hours") -> Path:
+    """One panel per (row, protocol): success against wall time [h] or env steps [M] (`x`, a key of PLOT_X), one
+    line per run; thresholds dotted."""
+    if x not in PLOT_X:
+        raise ConfigError(f"plot x axis {x!r} unknown; valid: {', '.join(PLOT_X)}")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -96,12 +103,12 @@ def plot_compare(runs: list[BenchmarkRun], path: str | Path) -> Path:
     for k, res in enumerate(results):
         ax = axes[k // cols][k % cols]
         for i, run in enumerate(runs):
-            hours = [run.hours(e) for e in run.evaluations]
+            xs = [run.hours(e) if x == "hours" else run.steps(e) / 1e6 for e in run.evaluations]
             if res["threshold"] == "walks":
                 ys = [e["results"][k]["metrics"]["mean_lin_vel_error"] for e in run.evaluations]
             else:
                 ys = [e["results"][k]["success_rate"] for e in run.evaluations]
-            ax.plot(hours, ys, "o-", ms=2.5, color=f"C{i}", label=run.label)
+            ax.plot(xs, ys, "o-", ms=2.5, color=f"C{i}", label=run.label)
         if res["threshold"] == "walks":
             ax.set_ylabel("lin vel error [m/s]", fontsize=8)
         else:
@@ -112,7 +119,7 @@ def plot_compare(runs: list[BenchmarkRun], path: str | Path) -> Path:
     for k in range(len(results), rows * cols):
         axes[k // cols][k % cols].axis("off")
     for ax in axes[-1]:
-        ax.set_xlabel("training wall time [h], lineage included", fontsize=8)
+        ax.set_xlabel(PLOT_X[x], fontsize=8)
     axes[0][0].legend(fontsize=7)
     return save_plot(fig, path)
 
