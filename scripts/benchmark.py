@@ -61,6 +61,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from legged_lbc.env import LeggedEnv
 from legged_lbc.provenance import cpu_name
+from legged_lbc.eval.teacher_compare import PLOT_X
 
 
 def bench_symmetry(args: argparse.Namespace) -> dict:
@@ -108,7 +109,6 @@ def _floats(text: str, flag: str, parser: argparse.ArgumentParser) -> list[float
 
 
 def teacher_compare(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from legged_lbc.config import ConfigError
     from legged_lbc.eval.teacher_compare import compare_table, load_run, plot_compare
 
     paths = _labelled(args.run, "--run", parser)
@@ -121,10 +121,7 @@ def teacher_compare(args: argparse.Namespace, parser: argparse.ArgumentParser) -
         cost = _floats(lineage.get(label, "0,0"), "--lineage", parser)
         if len(cost) != 2 or min(cost) < 0:
             parser.error(f"--lineage {label}: expected SECONDS,ENV_STEPS (both >= 0)")
-        try:
-            runs.append(load_run(label, path, *cost))
-        except ConfigError as exc:
-            parser.error(str(exc))
+        runs.append(load_run(label, path, *cost))   # a ConfigError: main's one error line
     table = compare_table(runs, _floats(args.at_h, "--at-h", parser), _floats(args.at_steps, "--at-steps", parser))
     print(table)
     if args.out:
@@ -199,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--at-h", default="0.5,1,1.5,2", help="wall times [h] to compare at, comma-separated")
     c.add_argument("--at-steps", default="", help="env step counts to compare at, comma-separated (e.g. 15e6,25e6)")
     c.add_argument("--plot", help="write the success-vs-wall-time panels here (PNG)")
-    c.add_argument("--plot-x", choices=("hours", "steps"), default="hours",
+    c.add_argument("--plot-x", choices=tuple(PLOT_X), default="hours",
                    help="the plot's x axis: wall time (runs of one session of a machine) or env steps (any runs)")
     c.add_argument("--out", help="also write the markdown table here")
     f = sub.add_parser("finetune-curve", help="a target-world fine-tune's tracking vs robot time")

@@ -66,7 +66,6 @@ def test_scripts_answer_help(name):
     assert out.stdout.startswith("usage:") and "Example" in out.stdout
 
 
-# ---------------------------------------------------------------------------------------------- covariate shift
 @pytest.mark.parametrize("args, message", [
     (["sim", "--num-envs", "2", "--variant", "foo=1"], "unknown config key 'foo'"),
     (["rollout", "--policy", "nonexist.pt"], "checkpoint 'nonexist.pt' does not exist"),
@@ -84,6 +83,7 @@ def test_benchmark_refuses_a_bad_config_or_checkpoint_with_one_line(args, messag
     assert not any("Traceback" in line for line in err)
 
 
+# ---------------------------------------------------------------------------------------------- covariate shift
 def test_covariate_shift_writes_each_students_errors_on_both_drivers(tmp_path, capsys):
     """Two students on flat, 4 episodes × 2 s: one row per student, the action MSE with the student driving and with
     the teacher driving (a distilled student is close to the teacher on the teacher's states: measured 0.007-0.011),
