@@ -21,6 +21,18 @@ def a1():
     return load_robot("a1")
 
 
+def script_main(name: str):
+    """scripts/<name>.py's `main`, imported in this process."""
+    import importlib.util
+
+    from legged_lbc import REPO_ROOT
+
+    spec = importlib.util.spec_from_file_location(f"script_{name}", REPO_ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
 def make_student_checkpoint(folder, history: int = 8):
     """A student checkpoint (tiny env, TCN over `history` past frames, the shipped rough teacher's head and
     normalization, an encoder re-initialized at PyTorch's default: latents of about ±1, a trained student's

@@ -20,7 +20,7 @@ import torch
 from legged_lbc import REPO_ROOT
 from legged_lbc.learning.checkpoint import Checkpoint
 
-from conftest import make_student_checkpoint  # noqa: E402
+from conftest import make_student_checkpoint, script_main  # noqa: E402
 
 BASELINES = REPO_ROOT / "export" / "anymal_c" / "baselines"
 DAGGER, BC = BASELINES / "student_dagger_300.pt", BASELINES / "student_bc_300.pt"
@@ -34,16 +34,6 @@ def run_script(name: str, *args: str, timeout: float = 300, expect: int = 0) -> 
                          capture_output=True, text=True, timeout=timeout)
     assert out.returncode == expect, f"{name}.py exited {out.returncode}:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
     return out
-
-
-def script_main(name: str):
-    """scripts/<name>.py's `main`, imported in this process."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(f"script_{name}", REPO_ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.main
 
 
 def json_objects(text: str) -> list:

@@ -12,15 +12,7 @@ import pytest
 from legged_lbc import REPO_ROOT
 from legged_lbc.eval import teacher_benchmark as tb
 
-def script_main(name: str):
-    """scripts/<name>.py's `main`, imported in this process."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(f"script_{name}", REPO_ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.main
-
+from conftest import script_main  # noqa: E402
 
 TOY = ["env.num_envs=8", "num_steps_per_env=4", "env.num_threads=1"]
 
