@@ -32,8 +32,10 @@ env:
   terrain_edge_margin: 0.5
   # overrides of terrains/curriculum.yaml. On stairs a step counts as traversed at half the commanded speed (the
   # evaluation's success); with Lee et al.'s 0.2 m/s the filters kept 0.14 m risers that the robot climbed at 0.25 m/s
-  # for a 0.6 m/s command, and stairs 0.12 up stayed at 0.84 (docs/design.md §4.2).
-  curriculum: {directional_velocity_threshold: 1.0}
+  # for a 0.6 m/s command, and stairs 0.12 up stayed at 0.84 (docs/design.md §4.2). Traversability is nearly
+  # bimodal under the training randomization, so with the band [0.5, 0.9] the filters settled below the evaluated
+  # difficulty; [0.4, 0.8] trains them harder and was ahead on hills 1.0 and stairs 0.12 up on two seeds (§7).
+  curriculum: {directional_velocity_threshold: 1.0, band: [0.4, 0.8]}
   commands:
     lin_vel_x: [-1.0, 1.0]
     lin_vel_y: [-0.5, 0.5]
