@@ -164,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--init-from", default=str(REPO_ROOT / "export" / "anymal_c" / "teacher_flat.pt"),
                    help="checkpoint to fine-tune from (default: the shipped flat teacher); 'none': from scratch")
     t.add_argument("--config", default=str(REPO_ROOT / "configs" / "teacher_rough.yaml"))
+    t.add_argument("--max-env-steps", type=float, help="also stop once the run's own env steps reach this (> 0; "
+                   "e.g. 18.9e6 for a 25 M budget from a start that cost 6.1 M), after a check there")
     t.add_argument("--eval-every", type=int, default=50, help="iterations between acceptance checks")
     t.add_argument("--rows", action="append", help="only this acceptance row (repeatable; default: all)")
     t.add_argument("--episodes", type=int, default=32, help="episodes per check")
@@ -255,6 +257,8 @@ def main(argv: list[str] | None = None) -> int:
 
             if not args.time_limit_h > 0:
                 t.error(f"--time-limit-h must be > 0 hours, got {args.time_limit_h}")
+            if args.max_env_steps is not None and not args.max_env_steps > 0:
+                t.error(f"--max-env-steps must be > 0, got {args.max_env_steps:g}")
             if min(args.eval_every, args.episodes, args.confirm_episodes) < 1 or not args.seconds > 0:
                 t.error("--eval-every, --episodes and --confirm-episodes must be >= 1 and --seconds > 0")
             if args.soup is not None and (args.soup < 0 or args.soup == 1):

@@ -69,10 +69,31 @@ def test_confirmed_rows_stop_the_run_with_evaluation_off_the_clock(tmp_path, mon
     assert (tmp_path / "run" / "model_accepted.pt").is_file()
 
 
+def test_the_env_step_budget_ends_the_run_with_a_check_there(tmp_path, monkeypatch):
+    """--max-env-steps stops the run at the first iteration whose own env steps reach it, checked there although
+    it is not on the --eval-every grid; the report says how far it ran."""
+
+    def fake(policy, env_cfg, rows, episodes, seconds, seed):
+        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 0.0,
+                 "holds": False, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+
+    monkeypatch.setattr(tb, "evaluate_rows", fake)
+    out_json = tmp_path / "t.json"
+    main = script_main("benchmark")
+    assert main(["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
+                 "--time-limit-h", "1", "--eval-every", "2", "--max-env-steps", str(2.5 * 4 * 8), "--rows", "flat",
+                 "--soup", "0", "--json", str(out_json), *TOY]) == 0
+    r = json.loads(out_json.read_text())
+    assert [e["iteration"] for e in r["evaluations"]] == [1, 2]    # the grid's check, then the budget's
+    assert r["iterations"] == 3 and r["env_steps"] == 3 * 4 * 8 and r["max_env_steps"] == 80
+    assert not r["held"] and r["train_wall_s"] < 3600
+
+
 @pytest.mark.parametrize("args, message", [
     (["--time-limit-h", "0"], "--time-limit-h must be > 0 hours, got 0.0"),
     (["--time-limit-h", "-2"], "--time-limit-h must be > 0 hours, got -2.0"),
     (["--time-limit-h", "1", "--rows", "hills 2.0"], "unknown acceptance row(s) ['hills 2.0']"),
+    (["--time-limit-h", "1", "--max-env-steps", "0"], "--max-env-steps must be > 0, got 0"),
 ])
 def test_bad_input_is_refused_with_one_line(args, message, capsys):
     with pytest.raises(SystemExit) as exc:
