@@ -89,6 +89,37 @@ def test_the_env_step_budget_ends_the_run_with_a_check_there(tmp_path, monkeypat
     assert not r["held"] and r["train_wall_s"] < 3600
 
 
+def test_sigterm_saves_a_checkpoint_and_reports_the_checks_so_far(tmp_path, monkeypatch):
+    """SIGTERM during the second check: a checkpoint of that iteration is saved, the JSON is still written (the
+    first check, `interrupted`, no soup step), and --resume continues from the saved checkpoint."""
+    import os
+    import signal
+
+    calls = []
+
+    def fake(policy, env_cfg, rows, episodes, seconds, seed):
+        calls.append(episodes)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 0.0,
+                 "holds": False, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+
+    monkeypatch.setattr(tb, "evaluate_rows", fake)
+    previous = signal.getsignal(signal.SIGTERM)
+    run, out_json = tmp_path / "run", tmp_path / "t.json"
+    common = ["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
+              "--time-limit-h", "1", "--eval-every", "1", "--rows", "flat", "--soup", "2", "--run-dir", str(run),
+              *TOY, "save_interval=100"]
+    try:
+        assert script_main("benchmark")([*common, "--json", str(out_json)]) == 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    r = json.loads(out_json.read_text())
+    assert r["interrupted"] and "soup" not in r and [e["iteration"] for e in r["evaluations"]] == [0]
+    assert (run / "model_1.pt").is_file()          # saved on the signal (save_interval would not have)
+    assert [e["iteration"] for e in json.loads((run / tb.BENCH_STATE).read_text())["evaluations"]] == [0]
+
+
 @pytest.mark.parametrize("args, message", [
     (["--time-limit-h", "0"], "--time-limit-h must be > 0 hours, got 0.0"),
     (["--time-limit-h", "-2"], "--time-limit-h must be > 0 hours, got -2.0"),

@@ -28,6 +28,7 @@ from legged_lbc.eval.compare import PROTOCOLS
 from legged_lbc.eval.evaluation import eval_env_config, evaluate
 from legged_lbc.eval.teacher_compare import save_plot
 from legged_lbc.files import write_atomic
+from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import CheckpointError
 from legged_lbc.learning.policy import load_policy
 from legged_lbc.learning.soup import SOUP, soup_run
@@ -224,6 +225,7 @@ def bench_teacher(args: argparse.Namespace) -> dict:
         if at_limit:
             raise _Stop
 
+    distributed.STOP.install(distributed.context())   # SIGTERM as Ctrl-C: learn() saves a checkpoint first
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(args.run_dir or tmp)
         try:
@@ -231,7 +233,10 @@ def bench_teacher(args: argparse.Namespace) -> dict:
                   init_from=None if resume else args.init_from)
         except _Stop:
             pass
-        if soup_n and not out["held"]:
+        except KeyboardInterrupt:   # report the checks so far (no soup step); --resume continues the run
+            out["interrupted"] = True
+            save_state()
+        if soup_n and not out["held"] and not out.get("interrupted"):
             last_it = max(int(k) for k in state["clock"])
             out["soup"] = soup_step(run_dir, cfg.env, rows, soup_n, last_it, args.episodes, args.confirm_episodes,
                                     args.seconds, args.eval_seed, args.confirm_seed)

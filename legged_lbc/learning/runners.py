@@ -244,7 +244,9 @@ def resume_latest(runner: OnPolicyRunner, run_dir: Path) -> None:
 def learn(runner: OnPolicyRunner, env: LeggedEnv, run_dir: Path, max_iterations: int) -> None:
     """Run the remaining iterations. Ctrl-C or SIGTERM (in a single process at once, under torchrun at the end
     of the iteration all ranks agree on) saves a checkpoint first and raises KeyboardInterrupt; the time limit
-    saves one and returns. Only rank 0 saves. The env is closed and the curriculum plots written at the end."""
+    saves one and returns. Only rank 0 saves. The env and the TensorBoard writer are closed and the curriculum plots
+    written at the end (an open writer's thread flushes later, re-creating its event file in a run folder that is
+    being removed)."""
     ctx = distributed.context()
     main = ctx.is_main
     distributed.broadcast_curriculum(env, runner.train_cfg.seed, ctx)
@@ -266,6 +268,8 @@ def learn(runner: OnPolicyRunner, env: LeggedEnv, run_dir: Path, max_iterations:
             raise KeyboardInterrupt from None
     finally:
         runner.logger.bar.close()
+        if getattr(runner.logger, "writer", None) is not None:
+            runner.logger.writer.close()
         if main:
             env.save_curriculum_plots(run_dir)   # curriculum_<type>.png (terrain curriculum only)
         env.close()
