@@ -12,3 +12,4 @@ max_wait: 50            # iterations an update may wait for n_traj trajectories 
 velocity_threshold: 0.2 # m/s, for the caller's traversability (command-projected base velocity)
 velocity_window_s: 1.0  # s, the base velocity is averaged over this window (and the first window of an episode skipped; docs/design.md §4.2)
 directional_velocity_threshold: null  # m/s, the threshold on directional types (stairs); null: velocity_threshold
+speed_fraction: 0.5     # each threshold is capped at this fraction of the commanded speed (the evaluation's success asks for one half)

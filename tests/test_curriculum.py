@@ -26,7 +26,9 @@ def run_window(pf: ParticleFilterCurriculum, tr_fn, rng: np.random.Generator, n:
 def test_config_from_yaml() -> None:
     cfg = load_curriculum_config()
     assert (cfg.n_particle, cfg.n_traj, cfg.n_evaluate, cfg.p_replay, cfg.p_transition) == (10, 6, 10, 0.05, 0.8)
-    assert cfg.band == [0.5, 0.9]
+    assert cfg.band == [0.5, 0.9] and cfg.speed_fraction == 0.5
+    with pytest.raises(ConfigError, match=r"speed_fraction must be in \(0, 1\], got 0.0"):
+        load_curriculum_config(overrides=["speed_fraction=0"])
     with pytest.raises(ConfigError, match="p_replay"):
         load_curriculum_config(overrides=["p_replay=1.5"])
     with pytest.raises(ConfigError, match="n_partcle"):

@@ -263,13 +263,18 @@ def test_pushes_appear_in_external_force():
 
 
 
-@pytest.mark.parametrize("directional_threshold, expected", [(None, [1.0, 1.0]), (1.0, [1.0, 0.0])])
-def test_stairs_traversability_can_ask_for_half_the_commanded_speed(directional_threshold, expected):
-    """Hills and stairs envs walking at 0.25 m/s under a 0.6 m/s command: Lee et al.'s 0.2 m/s threshold (docs/design.md §4.2) counts both
-    as traversing; `directional_velocity_threshold: 1.0` asks stairs for half the commanded speed (0.3 m/s)."""
-    cfg = CurriculumConfig(velocity_window_s=0.02, directional_velocity_threshold=directional_threshold)
+@pytest.mark.parametrize("directional_threshold, speed_fraction, speed, expected", [
+    (None, 0.5, 0.25, [1.0, 1.0]), (1.0, 0.5, 0.25, [1.0, 0.0]), (1.0, 0.5, 0.35, [1.0, 1.0]),
+    (1.0, 0.75, 0.35, [1.0, 0.0]), (1.0, 0.75, 0.46, [1.0, 1.0])])
+def test_stairs_traversability_can_ask_for_a_share_of_the_commanded_speed(directional_threshold, speed_fraction,
+                                                                          speed, expected):
+    """Hills and stairs envs walking at `speed` under a 0.6 m/s command: Lee et al.'s 0.2 m/s threshold (docs/design.md
+    §4.2) counts both as traversing at 0.25 m/s; `directional_velocity_threshold: 1.0` asks stairs for
+    `speed_fraction` of the commanded speed (0.3 m/s at one half, 0.45 m/s at three quarters)."""
+    cfg = CurriculumConfig(velocity_window_s=0.02, directional_velocity_threshold=directional_threshold,
+                           speed_fraction=speed_fraction)
     stage = TerrainStage("curriculum:hills,stairs", 2, 0, cfg, edge_margin=0.5)
-    vel, cmd = np.array([[0.25, 0.0, 0.0]] * 2), np.array([[0.6, 0.0, 0.0]] * 2)
+    vel, cmd = np.array([[speed, 0.0, 0.0]] * 2), np.array([[0.6, 0.0, 0.0]] * 2)
     for _ in range(20):
         stage.track(vel, cmd, yaw=np.zeros(2))
     ids = np.arange(2)

@@ -161,6 +161,7 @@ class TerrainStage:
         directional_cap = cap if curriculum_cfg.directional_velocity_threshold is None \
             else curriculum_cfg.directional_velocity_threshold
         self.velocity_threshold = np.where(self.directional, directional_cap, cap)   # (N,) m/s
+        self.speed_fraction = curriculum_cfg.speed_fraction
         self.particle = np.full(num_envs, -1, dtype=np.int64)
         self.tiles: list[Heightfield | None] = [None] * num_envs
         self._tr_sum = np.zeros(num_envs)
@@ -246,7 +247,7 @@ class TerrainStage:
     def track(self, lin_vel_w: np.ndarray, commands: np.ndarray, yaw: np.ndarray) -> None:
         """Accumulate ν: the base velocity in the heading frame, averaged over `velocity_window_s` (the trot's
         within-stride velocity swings are ~±0.2 m/s, as large as the threshold), projected on the commanded
-        direction, above min(threshold, half the commanded speed). Counted on steps with a commanded speed of
+        direction, above min(threshold, speed_fraction (default one half) x the commanded speed). Counted on steps with a commanded speed of
         at least MIN_COMMAND, once the window has seen only the current command (the first window of an episode
         and after each command change are skipped: a perfect walker would otherwise lose ~1 s per change, and
         with new commands every 4-8 s land inside the desirable band on trivial terrain)."""
@@ -259,7 +260,7 @@ class TerrainStage:
         speed = np.linalg.norm(commands[:, :2], axis=1)
         counted = (speed >= MIN_COMMAND) & (self._age > self.warmup_steps)
         proj = np.sum(self._v_avg * commands[:, :2], axis=1) / np.maximum(speed, 1e-9)
-        self._tr_sum += counted & (proj > np.minimum(self.velocity_threshold, 0.5 * speed))
+        self._tr_sum += counted & (proj > np.minimum(self.velocity_threshold, self.speed_fraction * speed))
         self._tr_count += counted
 
     def end_episodes(self, env_ids: np.ndarray, fell: np.ndarray) -> None:

@@ -43,6 +43,7 @@ class CurriculumConfig:
     max_wait: int = 50                    # extra iterations an update may wait for n_traj per particle
     velocity_threshold: float = 0.2       # m/s, used by the caller's traversability
     directional_velocity_threshold: float | None = None  # m/s, the threshold on directional types (stairs); None: as above
+    speed_fraction: float = 0.5           # a threshold is capped at this fraction of the commanded speed
     velocity_window_s: float = 1.0        # s, averaging window of the base velocity for the traversability
 
     def validate(self) -> None:
@@ -53,6 +54,8 @@ class CurriculumConfig:
                 raise ConfigError(f"curriculum: {key} must be in [0, 1], got {getattr(self, key)}")
         if len(self.band) != 2 or not 0.0 <= self.band[0] <= self.band[1] <= 1.0:
             raise ConfigError(f"curriculum: band must be [lo, hi] within [0, 1], got {self.band}")
+        if not 0.0 < self.speed_fraction <= 1.0:
+            raise ConfigError(f"curriculum: speed_fraction must be in (0, 1], got {self.speed_fraction}")
 
 
 def load_curriculum_config(path: str | Path | None = None, overrides: list[str] | None = None) -> CurriculumConfig:
