@@ -71,7 +71,7 @@ class ProgressLogger(Logger):
                      "mean_reward": float(np.mean(self.rewbuffer)) if self.rewbuffer else float("nan"),
                      **{k: float(np.mean(v)) for k, v in extras.items()}}
         self.bar.n = it + 1
-        self.bar.set_postfix(**self.postfix(self.last))
+        self.bar.set_postfix(refresh=False, **self.postfix(self.last))   # one write per iteration: refresh() below
         self.bar.refresh()
         if self.on_iteration is not None:
             self.on_iteration(it, self.last)
