@@ -17,6 +17,12 @@ from conftest import script_main  # noqa: E402
 TOY = ["env.num_envs=8", "num_steps_per_env=4", "env.num_threads=1"]
 
 
+def stub_results(rows, success: float, holds: bool) -> list[dict]:
+    """What `evaluate_rows` returns, every (row, protocol) check at one success rate, holding or not."""
+    return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": success,
+             "holds": holds, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+
+
 def test_toy_rough_run_writes_json_and_plot(tmp_path):
     """The rough config, tiny: the time limit ends it at the first iteration, after one real evaluation of
     every acceptance check."""
@@ -47,8 +53,7 @@ def test_confirmed_rows_stop_the_run_with_evaluation_off_the_clock(tmp_path, mon
     def fake(policy, env_cfg, rows, episodes, seconds, seed):
         calls.append((episodes, seed))
         time.sleep(0.4)
-        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 1.0,
-                 "holds": len(calls) > 1, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+        return stub_results(rows, 1.0, len(calls) > 1)
 
     monkeypatch.setattr(tb, "evaluate_rows", fake)
     out_json = tmp_path / "t.json"
@@ -74,8 +79,7 @@ def test_the_env_step_budget_ends_the_run_with_a_check_there(tmp_path, monkeypat
     it is not on the --eval-every grid; the report says how far it ran."""
 
     def fake(policy, env_cfg, rows, episodes, seconds, seed):
-        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 0.0,
-                 "holds": False, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+        return stub_results(rows, 0.0, False)
 
     monkeypatch.setattr(tb, "evaluate_rows", fake)
     out_json = tmp_path / "t.json"
@@ -91,7 +95,7 @@ def test_the_env_step_budget_ends_the_run_with_a_check_there(tmp_path, monkeypat
 
 def test_sigterm_saves_a_checkpoint_and_reports_the_checks_so_far(tmp_path, monkeypatch):
     """SIGTERM during the second check: a checkpoint of that iteration is saved, the JSON is still written (the
-    first check, `interrupted`, no soup step), and --resume continues from the saved checkpoint."""
+    first check, `interrupted`, no soup step) and the run's state holds the checks before the signal."""
     import os
     import signal
 
@@ -101,8 +105,7 @@ def test_sigterm_saves_a_checkpoint_and_reports_the_checks_so_far(tmp_path, monk
         calls.append(episodes)
         if len(calls) == 2:
             os.kill(os.getpid(), signal.SIGTERM)
-        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 0.0,
-                 "holds": False, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+        return stub_results(rows, 0.0, False)
 
     monkeypatch.setattr(tb, "evaluate_rows", fake)
     previous = signal.getsignal(signal.SIGTERM)
@@ -147,8 +150,7 @@ def test_an_interrupted_run_resumes_with_its_clock_and_checks(tmp_path, monkeypa
         calls.append(episodes)
         if len(calls) == 4:
             raise Killed   # the process dies inside its fourth check
-        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 1.0,
-                 "holds": len(calls) > 4, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+        return stub_results(rows, 1.0, len(calls) > 4)
 
     monkeypatch.setattr(tb, "evaluate_rows", fake)
     run = tmp_path / "run"
@@ -244,8 +246,7 @@ def test_soup_is_the_last_step_of_a_run_that_did_not_hold(tmp_path, monkeypatch)
         calls.append((Path(policy).name if isinstance(policy, (str, Path)) else "runner", episodes, seed))
         if len(calls) == 4:
             raise tb._Stop   # the time limit, at iteration 3 (before its checkpoint is written)
-        return [{"row": r.name, "protocol": p, "terrain": r.terrain, "threshold": t, "success_rate": 0.5,
-                 "holds": calls[-1][0] == tb.SOUP, "metrics": {}} for r in rows for p, t in r.thresholds.items()]
+        return stub_results(rows, 0.5, calls[-1][0] == tb.SOUP)
 
     monkeypatch.setattr(tb, "evaluate_rows", fake)
     run, out_json = tmp_path / "run", tmp_path / "t.json"

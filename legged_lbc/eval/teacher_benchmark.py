@@ -1,11 +1,10 @@
 """`benchmark.py teacher`: a benchmark of the result, not of the step. Train the rough teacher (by default
 `configs/teacher_rough.yaml` fine-tuned from the flat teacher) under a wall-time limit, evaluate the acceptance
-rows every K iterations (evaluation excluded from the training clock) and at the last iteration (the time limit, or
-`--max-env-steps`), and once all hold confirm them with more
-episodes on another seed; report the training wall time and env steps at which they held, and plot each row's
-success against training wall time. With `--soup N` a run that ends without acceptance takes one last step: the
-uniform average of its last N checkpoints, checked and confirmed the same way (`teacher-soup` does that step for
-a finished run folder).
+rows every K iterations and at the last one (the time limit or `--max-env-steps`; evaluation excluded from the
+training clock), and once all hold confirm them with more episodes on another seed; report the training wall
+time and env steps at which they held, and plot each row's success against training wall time. With `--soup N`
+a run that ends without acceptance takes one last step: the uniform average of its last N checkpoints, checked
+and confirmed the same way (`teacher-soup` does that step for a finished run folder).
 
 Env steps are iterations × num_steps_per_env × num_envs: mirrored samples (`ppo.symmetry`) never count."""
 
@@ -147,7 +146,8 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     commit = git_commit()   # the code this process runs (HEAD may move while it trains)
     limit_s = args.time_limit_h * 3600.0
     steps_per_it = cfg.num_steps_per_env * cfg.env.num_envs
-    max_steps = getattr(args, "max_env_steps", None) or float("inf")
+    max_env_steps = getattr(args, "max_env_steps", None)
+    max_steps = max_env_steps or float("inf")
     holder: dict = {}
     run_path = Path(args.run_dir) if args.run_dir else None
     resume = getattr(args, "resume", False)
@@ -253,7 +253,8 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     train_s = clock["base_s"] + wall_s - clock["eval_s"]
     iterations = len(state["clock"])
     out.update({
-        "time_limit_s": limit_s, "max_env_steps": getattr(args, "max_env_steps", None), "iterations": iterations, "env_steps": iterations * steps_per_it,
+        "time_limit_s": limit_s, "max_env_steps": max_env_steps, "iterations": iterations,
+        "env_steps": iterations * steps_per_it,
         "train_wall_s": train_s, "lost_train_s": state["lost_train_s"], "segments": state["segments"],
         "eval_s_total": sum(e["eval_s"] for e in evaluations + confirmations + [out.get("soup") or {"eval_s": 0.0}]),
         "wall_s": wall_s,
