@@ -248,9 +248,10 @@ class TerrainStage:
         """Accumulate ν: the base velocity in the heading frame, averaged over `velocity_window_s` (the trot's
         within-stride velocity swings are ~±0.2 m/s, as large as the threshold), projected on the commanded
         direction, above min(threshold, speed_fraction (default one half) x the commanded speed). Counted on steps
-        with a commanded speed of at least MIN_COMMAND, once the window has seen only the current command (the first window of an episode
-        and after each command change are skipped: a perfect walker would otherwise lose ~1 s per change, and
-        with new commands every 4-8 s land inside the desirable band on trivial terrain)."""
+        with a commanded speed of at least MIN_COMMAND, once the window has seen only the current command (the
+        first window of an episode and after each command change are skipped: a perfect walker would otherwise
+        lose ~1 s per change, and with new commands every 4-8 s land inside the desirable band on trivial
+        terrain)."""
         c, s = np.cos(yaw), np.sin(yaw)
         v_heading = np.stack([c * lin_vel_w[:, 0] + s * lin_vel_w[:, 1], -s * lin_vel_w[:, 0] + c * lin_vel_w[:, 1]], 1)
         self._v_avg += self.velocity_alpha * (v_heading - self._v_avg)
