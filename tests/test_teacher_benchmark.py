@@ -175,6 +175,42 @@ def test_an_interrupted_run_resumes_with_its_clock_and_checks(tmp_path, monkeypa
         main(["teacher", "--time-limit-h", "1", "--resume", "--run-dir", str(tmp_path / "none")])
 
 
+def test_a_branch_resumed_with_another_batch_counts_each_part_at_its_own(tmp_path, monkeypatch):
+    """A run stopped after iteration 2 (4 steps x 8 envs per iteration) and resumed with 2 steps per env counts
+    iterations 0-2 at 32 env steps and the later ones at 16, in its checks and its report, and `--max-env-steps`
+    ends it on that count; a state written before env steps were recorded counts every iteration at the
+    current batch."""
+    calls = []
+
+    class Killed(Exception):
+        pass
+
+    def fake(policy, env_cfg, rows, episodes, seconds, seed):
+        calls.append(episodes)
+        if len(calls) == 4:
+            raise Killed
+        return stub_results(rows, 0.0, False)
+
+    monkeypatch.setattr(tb, "evaluate_rows", fake)
+    run = tmp_path / "run"
+    common = ["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
+              "--time-limit-h", "1", "--eval-every", "1", "--episodes", "3", "--rows", "flat", "--run-dir", str(run)]
+    overrides = ["env.num_envs=8", "env.num_threads=1", "save_interval=2"]
+    main = script_main("benchmark")
+    with pytest.raises(Killed):
+        main([*common, *overrides, "num_steps_per_env=4"])
+    state = json.loads((run / tb.BENCH_STATE).read_text())
+    assert state["env_steps"] == {"0": 32, "1": 64, "2": 96}
+    assert tb.steps_through({k: v for k, v in state.items() if k != "env_steps"}, 2, 16) == 3 * 16
+    out_json = tmp_path / "t.json"
+    assert main([*common, "--resume", "--max-env-steps", "128", "--json", str(out_json), *overrides,
+                 "num_steps_per_env=2"]) == 0
+    r = json.loads(out_json.read_text())
+    assert [(e["iteration"], e["env_steps"]) for e in r["evaluations"]] == [(0, 32), (1, 64), (2, 96), (3, 112),
+                                                                          (4, 128)]
+    assert r["iterations"] == 5 and r["env_steps"] == 128 and not r["held"]
+
+
 def _report(checks: list[tuple[float, float, float]]) -> dict:
     """A teacher report with one row: (train_wall_s, env_steps, success) per check; holds at success ≥ 0.9."""
     return {"evaluations": [

@@ -6,7 +6,9 @@ time and env steps at which they held, and plot each row's success against train
 a run that ends without acceptance takes one last step: the uniform average of its last N checkpoints, checked
 and confirmed the same way (`teacher-soup` does that step for a finished run folder).
 
-Env steps are iterations × num_steps_per_env × num_envs: mirrored samples (`ppo.symmetry`) never count."""
+Env steps are num_steps_per_env × num_envs per iteration, summed over the run's iterations and recorded per
+iteration (a branch resumed with another batch size counts each part at its own); mirrored samples (`ppo.symmetry`)
+never count."""
 
 from __future__ import annotations
 
@@ -101,6 +103,15 @@ def _write_state(run_dir: Path | None, state: dict) -> None:
         write_atomic(run_dir / BENCH_STATE, lambda f: f.write(json.dumps(state).encode()))
 
 
+def steps_through(state: dict, it: int, steps_per_it: int) -> int:
+    """Env steps from the run's first iteration through iteration `it`, as recorded per iteration (a resume may
+    change the batch size); a state written before they were recorded counts every iteration at `steps_per_it`."""
+    recorded = state.get("env_steps", {})
+    if str(it) in recorded:
+        return int(recorded[str(it)])
+    return (it + 1 - state["first_it"]) * steps_per_it
+
+
 def load_state(run_dir: str | Path) -> dict:
     """The state `--resume` continues (ConfigError naming what is missing)."""
     path = Path(run_dir) / BENCH_STATE
@@ -151,9 +162,9 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     holder: dict = {}
     run_path = Path(args.run_dir) if args.run_dir else None
     resume = getattr(args, "resume", False)
-    state = load_state(run_path) if resume else {"first_it": None, "clock": {}, "evaluations": [],
+    state = load_state(run_path) if resume else {"first_it": None, "clock": {}, "env_steps": {}, "evaluations": [],
                                                   "confirmations": [], "lost_train_s": 0.0, "segments": 0}
-    clock = {"start": time.perf_counter(), "eval_s": 0.0, "base_s": 0.0, "segment_start": None}
+    clock = {"start": time.perf_counter(), "eval_s": 0.0, "base_s": 0.0, "base_steps": 0, "segment_start": None}
     train_stats: list[dict] = []
     evaluations: list[dict] = []
     confirmations: list[dict] = []
@@ -174,9 +185,11 @@ def bench_teacher(args: argparse.Namespace) -> dict:
             state["first_it"] = it
         done = [int(k) for k in state["clock"] if int(k) < it]
         clock["base_s"] = state["clock"][str(max(done))] if done else 0.0
+        clock["base_steps"] = steps_through(state, max(done), steps_per_it) if done else 0
         last = max((float(v) for v in state["clock"].values()), default=0.0)
         state["lost_train_s"] += max(0.0, last - clock["base_s"])
         state["clock"] = {k: v for k, v in state["clock"].items() if int(k) < it}
+        state["env_steps"] = {k: v for k, v in state.get("env_steps", {}).items() if int(k) < it}
         evaluations.extend(e for e in state["evaluations"] if e["iteration"] < it)
         confirmations.extend(c for c in state["confirmations"] if c["iteration"] < it)
         state["segments"] += 1
@@ -193,13 +206,15 @@ def bench_teacher(args: argparse.Namespace) -> dict:
         train_stats.append(stats)
         train_s = clock["base_s"] + time.perf_counter() - clock["start"] - clock["eval_s"]
         state["clock"][str(it)] = train_s
+        steps = clock["base_steps"] + (it + 1 - clock["segment_start"]) * steps_per_it
+        state["env_steps"][str(it)] = steps
         done_its = it + 1 - state["first_it"]
-        at_limit = train_s >= limit_s or done_its * steps_per_it >= max_steps
+        at_limit = train_s >= limit_s or steps >= max_steps
         if done_its % args.eval_every and not at_limit:
             if done_its % 5 == 0:
                 save_state()
             return
-        entry = {"iteration": it, "train_wall_s": train_s, "env_steps": done_its * steps_per_it,
+        entry = {"iteration": it, "train_wall_s": train_s, "env_steps": steps,
                  "wall_s": time.perf_counter() - clock["start"]}
         entry["results"], entry["eval_s"] = checks(runner, args.episodes, args.eval_seed)
         entry["all_hold"] = all(r["holds"] for r in entry["results"])
@@ -246,19 +261,20 @@ def bench_teacher(args: argparse.Namespace) -> dict:
             if out["soup"]["held"]:
                 train_s = clock["base_s"] + time.perf_counter() - clock["start"] - clock["eval_s"]
                 out.update(held=True, accepted_by="soup", wall_s_to_accept=train_s,
-                           env_steps_to_accept=len(state["clock"]) * steps_per_it, iteration_to_accept=last_it,
+                           env_steps_to_accept=steps_through(state, last_it, steps_per_it), iteration_to_accept=last_it,
                            checkpoint=out["soup"]["checkpoint"] if args.run_dir else None)
     wall_s = time.perf_counter() - clock["start"]
     per_it = train_stats[1:] or train_stats   # the first iteration includes start-up
     train_s = clock["base_s"] + wall_s - clock["eval_s"]
     iterations = len(state["clock"])
+    env_steps = steps_through(state, max(int(k) for k in state["clock"]), steps_per_it) if state["clock"] else 0
     out.update({
         "time_limit_s": limit_s, "max_env_steps": max_env_steps, "iterations": iterations,
-        "env_steps": iterations * steps_per_it,
+        "env_steps": env_steps,
         "train_wall_s": train_s, "lost_train_s": state["lost_train_s"], "segments": state["segments"],
         "eval_s_total": sum(e["eval_s"] for e in evaluations + confirmations + [out.get("soup") or {"eval_s": 0.0}]),
         "wall_s": wall_s,
-        "env_steps_per_s": iterations * steps_per_it / max(train_s, 1e-9),
+        "env_steps_per_s": env_steps / max(train_s, 1e-9),
         "env_steps_per_s_during_collection": float(np.mean([s["env_steps_per_s"] for s in per_it])) if per_it else None,
         "cpu": cpu_name(), "commit": commit, "config": str(args.config), "overrides": list(args.overrides),
         "init_from": str(args.init_from) if args.init_from else None, "seed": cfg.seed,
