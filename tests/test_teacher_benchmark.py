@@ -137,22 +137,28 @@ def test_bad_input_is_refused_with_one_line(args, message, capsys):
     assert len(err) >= 1 and " teacher: error: " in err[-1] and message in err[-1]
 
 
-def test_an_interrupted_run_resumes_with_its_clock_and_checks(tmp_path, monkeypatch):
-    """A run killed after its third check resumes from its last checkpoint: the checks before that checkpoint are
-    kept, the clock continues from the checkpoint's training time (the time after it is reported as lost), env
-    steps count every iteration once, and a resume without the run's state is refused with one line."""
-    calls = []
+class Killed(Exception):
+    """The process dying inside a check."""
 
-    class Killed(Exception):
-        pass
+
+def die_in_fourth_check(monkeypatch, holds_after: bool) -> None:
+    """Stub the checks: the fourth raises `Killed`; the others hold only after it, and only if `holds_after`."""
+    calls = []
 
     def fake(policy, env_cfg, rows, episodes, seconds, seed):
         calls.append(episodes)
         if len(calls) == 4:
-            raise Killed   # the process dies inside its fourth check
-        return stub_results(rows, 1.0, len(calls) > 4)
+            raise Killed
+        return stub_results(rows, 1.0 if holds_after else 0.0, holds_after and len(calls) > 4)
 
     monkeypatch.setattr(tb, "evaluate_rows", fake)
+
+
+def test_an_interrupted_run_resumes_with_its_clock_and_checks(tmp_path, monkeypatch):
+    """A run killed after its third check resumes from its last checkpoint: the checks before that checkpoint are
+    kept, the clock continues from the checkpoint's training time (the time after it is reported as lost), env
+    steps count every iteration once, and a resume without the run's state is refused with one line."""
+    die_in_fourth_check(monkeypatch, holds_after=True)
     run = tmp_path / "run"
     common = ["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
               "--time-limit-h", "1", "--eval-every", "1", "--episodes", "3", "--confirm-episodes", "5",
@@ -180,18 +186,7 @@ def test_a_branch_resumed_with_another_batch_counts_each_part_at_its_own(tmp_pat
     iterations 0-2 at 32 env steps and the later ones at 16, in its checks and its report, and `--max-env-steps`
     ends it on that count; a state written before env steps were recorded counts every iteration at the
     current batch."""
-    calls = []
-
-    class Killed(Exception):
-        pass
-
-    def fake(policy, env_cfg, rows, episodes, seconds, seed):
-        calls.append(episodes)
-        if len(calls) == 4:
-            raise Killed
-        return stub_results(rows, 0.0, False)
-
-    monkeypatch.setattr(tb, "evaluate_rows", fake)
+    die_in_fourth_check(monkeypatch, holds_after=False)
     run = tmp_path / "run"
     common = ["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
               "--time-limit-h", "1", "--eval-every", "1", "--episodes", "3", "--rows", "flat", "--run-dir", str(run)]
