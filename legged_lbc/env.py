@@ -87,7 +87,8 @@ class LeggedEnv(VecEnv):
         if self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
         self.obs_layout = ObservationLayout.build(self.robot.num_joints, self.robot.num_feet, self.num_actions,
-                                                  student=cfg.student_history is not None)
+                                                  student=cfg.student_history is not None,
+                                                  privileged_body=cfg.privileged_body)
         self.history = (ObservationHistory(n, cfg.student_history + 1, self.obs_layout.size("student"))
                         if cfg.student_history is not None else None)
         """The student group's last `student_history` + 1 frames per env (None without a student group)."""
@@ -207,7 +208,8 @@ class LeggedEnv(VecEnv):
         obs = self.obs_builder.compute(
             state, self.commands.commands, self.actions_stage.ftg.phase_features(),
             self.actions_stage.ftg.frequencies(), self.actions, self.foot_scan, self.foot_normals,
-            self.friction, self.external_force, policy_noise=noise)
+            self.friction, self.external_force, policy_noise=noise,
+            body=self.randomizer.body_parameters() if self.cfg.privileged_body else None)
         if self.history is not None:   # the student measures what the policy group shows, noise included
             obs["student"] = obs["policy"]
             self.history.push(obs["student"], fresh=self._ep_len == 0)

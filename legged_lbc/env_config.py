@@ -127,6 +127,9 @@ class EnvConfig:
     student_history: int | None = None
     """Past policy steps of the `student` observation group kept per env (the student's window is this + 1 frames,
     e.g. 100: 2 s at 50 Hz; 0: the current frame only); None: no `student` group (teacher training)."""
+    privileged_body: bool = False
+    """The privileged group ends with the body's drawn parameters: added base mass, CoM offset, motor strength and
+    encoder offset per joint (`observation_terms.body_terms`; docs/design.md §5.2). Off: the layout of 79 values."""
 
     def validate(self) -> None:
         if self.num_envs < 1:

@@ -23,6 +23,7 @@ from legged_lbc.mdp.observations import ObservationBuilder
 from legged_lbc.terrain import queries
 
 LAYOUT = ObservationLayout.build(12, 4, 16, student=True)
+BODY_LAYOUT = ObservationLayout.build(12, 4, 16, student=True, privileged_body=True)
 FLAT = REPO_ROOT / "configs" / "teacher_flat.yaml"
 
 
@@ -35,12 +36,13 @@ def _legs(name: str) -> np.ndarray:
     return transform_block("leg_scalar", name)[0]
 
 
-def test_every_mirror_is_a_signed_permutation_involution_covering_every_term():
+@pytest.mark.parametrize("layout", [LAYOUT, BODY_LAYOUT], ids=["default", "privileged_body"])
+def test_every_mirror_is_a_signed_permutation_involution_covering_every_term(layout):
     for mode in ("lr", "lr_fb"):
-        m = ObservationMirror(LAYOUT, "ftg", mode)
+        m = ObservationMirror(layout, "ftg", mode)
         assert m.copies == 1 + len(MODES[mode])
         for group, perms in list(m.groups.items()) + [("actions", m.actions)]:
-            size = 16 if group == "actions" else LAYOUT.size(group)
+            size = 16 if group == "actions" else layout.size(group)
             for index, sign in perms:
                 assert sorted(index.tolist()) == list(range(size)), group
                 assert set(np.abs(sign).tolist()) == {1.0}
@@ -48,7 +50,7 @@ def test_every_mirror_is_a_signed_permutation_involution_covering_every_term():
                 once = m.mirror(x, (index, sign))
                 assert not np.allclose(once, x)          # a mirror changes something ...
                 assert np.array_equal(m.mirror(once, (index, sign)), x)   # ... and twice is the identity
-    assert set(MIRROR_RULES) == {t.name for terms in LAYOUT.groups.values() for t in terms}
+    assert set(MIRROR_RULES) == {t.name for terms in BODY_LAYOUT.groups.values() for t in terms}
 
 
 def test_mirror_conventions():

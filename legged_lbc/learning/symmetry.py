@@ -65,10 +65,13 @@ MIRROR_RULES: dict[str, tuple[str, int]] = {
     "foot_scan": ("leg_scan", 1), "foot_normals": ("leg_vector", 1), "foot_force": ("leg_vector", 1),
     "foot_contact": ("leg_scalar", 1), "thigh_contact": ("leg_scalar", 1), "shank_contact": ("leg_scalar", 1),
     "friction": ("leg_scalar", 1), "external_force": ("polar", 1),
+    "added_mass": ("scalar", 1), "com_offset": ("polar", 1), "motor_strength": ("joint_scalar", 1),
+    "encoder_offset": ("joints", 1),
 }
-"""Observation term → (rule kind, stacked copies). Kinds: command (vx, vy, ωz in the heading frame); polar / axial
-3-vectors; joints (12, canonical order); leg_scalar (one value per leg); leg_vector (a polar 3-vector per leg);
-leg_scan (the 9 scan heights per foot); actions (the action space's own mirror, `ACTION_RULES`)."""
+"""Observation term → (rule kind, stacked copies). Kinds: scalar (unchanged); command (vx, vy, ωz in the heading
+frame); polar / axial 3-vectors; joints (12 angles, canonical order); joint_scalar (12 unsigned per-joint values);
+leg_scalar (one value per leg); leg_vector (a polar 3-vector per leg); leg_scan (the 9 scan heights per foot);
+actions (the action space's own mirror, `ACTION_RULES`)."""
 
 ACTION_RULES: dict[str, tuple[str, ...]] = {"ftg": ("leg_scalar", "leg_vector"),
                                             "ftg_joint_residual": ("leg_scalar", "joints"), "joint_target": ("joints",)}
@@ -112,6 +115,8 @@ def _scan_index(r: Reflection) -> np.ndarray:
 
 def block(kind: str, r: Reflection, action_type: str = "ftg") -> Perm:
     """(index, sign) of one copy of a rule kind under reflection `r`."""
+    if kind == "scalar":
+        return np.arange(1), np.ones(1)
     if kind == "command":
         s = _signs(r)
         s[2] = -1.0    # ωz is axial
@@ -120,6 +125,8 @@ def block(kind: str, r: Reflection, action_type: str = "ftg") -> Perm:
         return np.arange(3), _signs(r, axial=kind == "axial")
     if kind == "joints":
         return _per_leg(r, np.arange(JOINTS_PER_LEG), np.asarray(r.joint_sign))
+    if kind == "joint_scalar":
+        return _per_leg(r, np.arange(JOINTS_PER_LEG), np.ones(JOINTS_PER_LEG))
     if kind == "leg_scalar":
         return _per_leg(r, np.zeros(1, dtype=np.int64), np.ones(1))
     if kind == "leg_vector":

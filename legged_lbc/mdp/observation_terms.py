@@ -7,7 +7,8 @@ Groups (docs/design.md §5):
                 positions (minus the default pose) and velocities, joint position errors and velocity history,
                 FTG phases and frequencies, the last action. Noise is added to this group only.
     privileged  x_t, what only the simulator knows: terrain heights around each foot, terrain normals, contact
-                forces and states, foot friction, the external push on the base.
+                forces and states, foot friction, the external push on the base; with `privileged_body` also the
+                body's drawn parameters (added base mass, centre-of-mass offset, motor strength, encoder offsets).
     critic      policy (without noise) + privileged.
     student     the policy terms, as the robot measures them (the same noisy frame as `policy`); the env also
                 keeps the last `EnvConfig.student_history` frames of it (`mdp/history.py`).
@@ -66,6 +67,14 @@ def privileged_terms(num_feet: int) -> tuple[ObsTerm, ...]:
             ObsTerm("shank_contact", f), ObsTerm("friction", f), ObsTerm("external_force", 3, scale=0.01))
 
 
+def body_terms(num_joints: int) -> tuple[ObsTerm, ...]:
+    """The body's per-episode randomization (docs/design.md §5.2), appended to x_t with `EnvConfig.privileged_body`:
+    added base mass (kg), base centre-of-mass offset (m, base frame), motor strength and encoder offset (rad) per
+    joint. Nominal values (0, 0, 1, 0) where a term is not randomized."""
+    return (ObsTerm("added_mass", 1, scale=0.1), ObsTerm("com_offset", 3, scale=10.0),
+            ObsTerm("motor_strength", num_joints), ObsTerm("encoder_offset", num_joints, scale=10.0))
+
+
 @dataclass(frozen=True)
 class ObservationLayout:
     """Every observation group as an ordered tuple of terms."""
@@ -73,9 +82,13 @@ class ObservationLayout:
     groups: dict[str, tuple[ObsTerm, ...]]
 
     @classmethod
-    def build(cls, num_joints: int, num_feet: int, num_actions: int, student: bool = False) -> "ObservationLayout":
-        """The groups; `student`: with the student group (envs that keep a student history)."""
+    def build(cls, num_joints: int, num_feet: int, num_actions: int, student: bool = False,
+              privileged_body: bool = False) -> "ObservationLayout":
+        """The groups; `student`: with the student group (envs that keep a student history); `privileged_body`:
+        x_t ends with the body's drawn parameters (`body_terms`)."""
         policy, privileged = policy_terms(num_joints, num_feet, num_actions), privileged_terms(num_feet)
+        if privileged_body:
+            privileged = privileged + body_terms(num_joints)
         groups = {"policy": policy, "privileged": privileged, "critic": policy + privileged}
         if student:
             groups["student"] = policy

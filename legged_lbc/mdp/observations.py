@@ -54,9 +54,11 @@ class ObservationBuilder:
     def compute(self, state: RobotState, commands: np.ndarray, phase_features: np.ndarray, frequencies: np.ndarray,
                 last_actions: np.ndarray, foot_scan: np.ndarray, foot_normals: np.ndarray,
                 friction: np.ndarray, external_force: np.ndarray,
-                policy_noise: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                policy_noise: np.ndarray | None = None,
+                body: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """Return the observation groups as float32 arrays (N, dim). `policy_noise` (N, policy dim), if given,
-        is added to the policy group only (the critic sees the clean policy terms)."""
+        is added to the policy group only (the critic sees the clean policy terms). `body`: the privileged body
+        terms (`Randomizer.body_parameters`), for a layout that has them."""
         n = commands.shape[0]
         values = {
             "commands": commands, "gravity": state.gravity_b, "lin_vel": state.lin_vel_b, "ang_vel": state.ang_vel_b,
@@ -66,6 +68,7 @@ class ObservationBuilder:
             "foot_scan": foot_scan, "foot_normals": foot_normals, "foot_force": state.foot_force_w.reshape(n, -1),
             "foot_contact": state.foot_contact, "thigh_contact": state.thigh_contact,
             "shank_contact": state.shank_contact, "friction": friction, "external_force": external_force,
+            **(body or {}),
         }
         policy = self.layout.assemble("policy", values).astype(np.float32)
         privileged = self.layout.assemble("privileged", values).astype(np.float32)

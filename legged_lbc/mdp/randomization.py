@@ -183,6 +183,10 @@ class Randomizer:
         self.motor_scale = np.ones((num_envs, NUM_JOINTS)) if cfg.motor_strength != [1.0, 1.0] else None
         self.q_offset = np.zeros((num_envs, NUM_JOINTS)) if cfg.joint_pos_offset_rad > 0 else None
         self._mass_on = cfg.added_mass_kg != [0.0, 0.0] or cfg.com_offset_m != [0.0, 0.0]
+        self.added_mass = np.zeros(num_envs)
+        """(N,) mass added to the base this episode [kg]."""
+        self.com_offset = np.zeros((num_envs, 3))
+        """(N, 3) the base's centre-of-mass shift this episode [m, base frame]."""
         fc = cfg.foot_contact
         self._contact_on = fc.enabled
         ground = np.flatnonzero((model.geom_bodyid == 0) & ((model.geom_contype != 0) | (model.geom_conaffinity != 0)))
@@ -226,8 +230,11 @@ class Randomizer:
             self.motor_scale[env_ids] = self.rng.uniform(env_ids, *c.motor_strength, (NUM_JOINTS,))
         if self.q_offset is not None:
             self.q_offset[env_ids] = self.rng.uniform(env_ids, -c.joint_pos_offset_rad, c.joint_pos_offset_rad, (NUM_JOINTS,))
-        mass = self.nominal_mass + self.rng.uniform(env_ids, *c.added_mass_kg) if self._mass_on else None
-        com = self.nominal_ipos + self.rng.uniform(env_ids, *c.com_offset_m, (3,)) if self._mass_on else None
+        mass = com = None
+        if self._mass_on:
+            self.added_mass[env_ids] = self.rng.uniform(env_ids, *c.added_mass_kg)
+            self.com_offset[env_ids] = self.rng.uniform(env_ids, *c.com_offset_m, (3,))
+            mass, com = self.nominal_mass + self.added_mass[env_ids], self.nominal_ipos + self.com_offset[env_ids]
         self._draw_contacts_and_joints(env_ids)   # after the draws above: with these options off, nothing changes
         for k, i in enumerate(env_ids):  # per-env model writes (resets only)
             m = models[i]
@@ -248,6 +255,13 @@ class Randomizer:
         self._push_left[env_ids] = 0.0
         if c.push.enabled:
             self._next_push[env_ids] = self.rng.uniform(env_ids, *c.push.interval_s)
+
+    def body_parameters(self) -> dict[str, np.ndarray]:
+        """The episode's body draws as the privileged `body_terms` (observation_terms.py): added mass (N, 1), CoM
+        offset (N, 3), motor strength and encoder offset (N, joints); nominal where not randomized."""
+        return {"added_mass": self.added_mass[:, None], "com_offset": self.com_offset,
+                "motor_strength": self.motor_scale if self.motor_scale is not None else np.ones((self.n, NUM_JOINTS)),
+                "encoder_offset": self.q_offset if self.q_offset is not None else np.zeros((self.n, NUM_JOINTS))}
 
     def _draw_contacts_and_joints(self, env_ids: np.ndarray) -> None:
         """This episode's foot contact parameters and joint damping / frictionloss for `env_ids` (only those on)."""
