@@ -184,8 +184,8 @@ def test_an_interrupted_run_resumes_with_its_clock_and_checks(tmp_path, monkeypa
 def test_a_branch_resumed_with_another_batch_counts_each_part_at_its_own(tmp_path, monkeypatch):
     """A run stopped after iteration 2 (4 steps x 8 envs per iteration) and resumed with 2 steps per env counts
     iterations 0-2 at 32 env steps and the later ones at 16, in its checks and its report, and `--max-env-steps`
-    ends it on that count; a state written before env steps were recorded counts every iteration at the
-    current batch."""
+    ends it on that count; a state written before env steps were recorded counts its iterations at the batch of
+    the run's last checkpoint."""
     die_in_fourth_check(monkeypatch, holds_after=False)
     run = tmp_path / "run"
     common = ["teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
@@ -196,7 +196,8 @@ def test_a_branch_resumed_with_another_batch_counts_each_part_at_its_own(tmp_pat
         main([*common, *overrides, "num_steps_per_env=4"])
     state = json.loads((run / tb.BENCH_STATE).read_text())
     assert state["env_steps"] == {"0": 32, "1": 64, "2": 96}
-    assert tb.steps_through({k: v for k, v in state.items() if k != "env_steps"}, 2, 16) == 3 * 16
+    del state["env_steps"]   # as written before env steps were recorded per iteration
+    (run / tb.BENCH_STATE).write_text(json.dumps(state))
     out_json = tmp_path / "t.json"
     assert main([*common, "--resume", "--max-env-steps", "128", "--json", str(out_json), *overrides,
                  "num_steps_per_env=2"]) == 0

@@ -30,7 +30,7 @@ from legged_lbc.eval.evaluation import eval_env_config, evaluate
 from legged_lbc.eval.teacher_compare import save_plot
 from legged_lbc.files import write_atomic
 from legged_lbc.learning import distributed
-from legged_lbc.learning.checkpoint import CheckpointError
+from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, latest_checkpoint
 from legged_lbc.learning.policy import load_policy
 from legged_lbc.learning.soup import SOUP, soup_run
 from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
@@ -113,12 +113,19 @@ def steps_through(state: dict, it: int, steps_per_it: int) -> int:
 
 
 def load_state(run_dir: str | Path) -> dict:
-    """The state `--resume` continues (ConfigError naming what is missing)."""
+    """The state `--resume` continues (ConfigError naming what is missing). A state written before env steps were
+    recorded per iteration gets them at the batch of the run's last checkpoint (the batch that state was written
+    with), so a resume with another batch counts each part at its own."""
     path = Path(run_dir) / BENCH_STATE
     if not path.is_file():
         raise ConfigError(f"--resume: '{run_dir}' holds no {BENCH_STATE}; resume a run folder that "
                           f"`benchmark.py teacher --run-dir` wrote")
-    return json.loads(path.read_text())
+    state = json.loads(path.read_text())
+    if "env_steps" not in state and state["clock"]:
+        cfg = Checkpoint.load(latest_checkpoint(run_dir)).config
+        batch = int(cfg["num_steps_per_env"]) * int(cfg["env"]["num_envs"])
+        state["env_steps"] = {k: (int(k) + 1 - state["first_it"]) * batch for k in state["clock"]}
+    return state
 
 
 def soup_step(run_dir: str | Path, env_cfg: EnvConfig, rows: tuple[AcceptanceRow, ...], last: int, upto: int | None,
