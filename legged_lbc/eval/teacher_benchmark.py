@@ -103,15 +103,6 @@ def _write_state(run_dir: Path | None, state: dict) -> None:
         write_atomic(run_dir / BENCH_STATE, lambda f: f.write(json.dumps(state).encode()))
 
 
-def steps_through(state: dict, it: int, steps_per_it: int) -> int:
-    """Env steps from the run's first iteration through iteration `it`, as recorded per iteration (a resume may
-    change the batch size); a state written before they were recorded counts every iteration at `steps_per_it`."""
-    recorded = state.get("env_steps", {})
-    if str(it) in recorded:
-        return int(recorded[str(it)])
-    return (it + 1 - state["first_it"]) * steps_per_it
-
-
 def load_state(run_dir: str | Path) -> dict:
     """The state `--resume` continues (ConfigError naming what is missing). A state written before env steps were
     recorded per iteration gets them at the batch of the run's last checkpoint (the batch that state was written
@@ -121,9 +112,11 @@ def load_state(run_dir: str | Path) -> dict:
         raise ConfigError(f"--resume: '{run_dir}' holds no {BENCH_STATE}; resume a run folder that "
                           f"`benchmark.py teacher --run-dir` wrote")
     state = json.loads(path.read_text())
-    if "env_steps" not in state and state["clock"]:
-        cfg = Checkpoint.load(latest_checkpoint(run_dir)).config
-        batch = int(cfg["num_steps_per_env"]) * int(cfg["env"]["num_envs"])
+    if "env_steps" not in state:
+        batch = 0
+        if state["clock"]:
+            cfg = Checkpoint.load(latest_checkpoint(run_dir)).config
+            batch = int(cfg["num_steps_per_env"]) * int(cfg["env"]["num_envs"])
         state["env_steps"] = {k: (int(k) + 1 - state["first_it"]) * batch for k in state["clock"]}
     return state
 
@@ -192,11 +185,11 @@ def bench_teacher(args: argparse.Namespace) -> dict:
             state["first_it"] = it
         done = [int(k) for k in state["clock"] if int(k) < it]
         clock["base_s"] = state["clock"][str(max(done))] if done else 0.0
-        clock["base_steps"] = steps_through(state, max(done), steps_per_it) if done else 0
+        clock["base_steps"] = state["env_steps"][str(max(done))] if done else 0
         last = max((float(v) for v in state["clock"].values()), default=0.0)
         state["lost_train_s"] += max(0.0, last - clock["base_s"])
         state["clock"] = {k: v for k, v in state["clock"].items() if int(k) < it}
-        state["env_steps"] = {k: v for k, v in state.get("env_steps", {}).items() if int(k) < it}
+        state["env_steps"] = {k: v for k, v in state["env_steps"].items() if int(k) < it}
         evaluations.extend(e for e in state["evaluations"] if e["iteration"] < it)
         confirmations.extend(c for c in state["confirmations"] if c["iteration"] < it)
         state["segments"] += 1
@@ -268,13 +261,13 @@ def bench_teacher(args: argparse.Namespace) -> dict:
             if out["soup"]["held"]:
                 train_s = clock["base_s"] + time.perf_counter() - clock["start"] - clock["eval_s"]
                 out.update(held=True, accepted_by="soup", wall_s_to_accept=train_s,
-                           env_steps_to_accept=steps_through(state, last_it, steps_per_it), iteration_to_accept=last_it,
+                           env_steps_to_accept=state["env_steps"][str(last_it)], iteration_to_accept=last_it,
                            checkpoint=out["soup"]["checkpoint"] if args.run_dir else None)
     wall_s = time.perf_counter() - clock["start"]
     per_it = train_stats[1:] or train_stats   # the first iteration includes start-up
     train_s = clock["base_s"] + wall_s - clock["eval_s"]
     iterations = len(state["clock"])
-    env_steps = steps_through(state, max(int(k) for k in state["clock"]), steps_per_it) if state["clock"] else 0
+    env_steps = state["env_steps"][str(max(int(k) for k in state["clock"]))] if state["clock"] else 0
     out.update({
         "time_limit_s": limit_s, "max_env_steps": max_env_steps, "iterations": iterations,
         "env_steps": env_steps,
