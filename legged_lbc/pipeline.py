@@ -55,9 +55,12 @@ STAGE_NAMES = [s.name for s in STAGES]
 TRAINING_STAGES = ("flat_teacher_pd", "flat_teacher", "rough_teacher", "student")
 FROM_CHOICES = [s.name for s in STAGES if s.shipped and s.name in TRAINING_STAGES]
 ACTUATOR_NET = ["env.actuator.type=net", "env.actuator.path=export/anymal_c/actuators/sea_fit.pt"]
+DRIVE_CURRICULUM = ["env.actuator.pd_blend_iterations=400"]
+"""The PD teacher meets the net through a PD share falling to 0 over 400 iterations: switched at once, it falls on
+the net and one run of the stage settled into stepping in place (docs/design.md §6)."""
 TEACHER_STAGES = {   # stage → (config, the stage output it starts from, overrides)
     "flat_teacher_pd": ("teacher_flat.yaml", None, []),
-    "flat_teacher": ("teacher_flat.yaml", "flat_teacher_pd.pt", ACTUATOR_NET),
+    "flat_teacher": ("teacher_flat.yaml", "flat_teacher_pd.pt", ACTUATOR_NET + DRIVE_CURRICULUM),
     "rough_teacher": ("teacher_rough.yaml", "flat_teacher.pt", []),
 }
 

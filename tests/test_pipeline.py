@@ -42,6 +42,7 @@ def test_sigkill_in_the_student_stage_then_rerun_finishes_without_redoing_the_te
     # the PD bootstrap, then the flat teacher fine-tuned onto the actuator net, which the rough stage starts from
     flat_cmd = (run / "logs" / "flat_teacher.log").read_text().splitlines()[0]
     assert "env.actuator.type=net" in flat_cmd and "flat_teacher_pd.pt" in flat_cmd
+    assert "env.actuator.pd_blend_iterations=400" in flat_cmd   # the drive curriculum
     assert "env.actuator.type" not in (run / "logs" / "flat_teacher_pd.log").read_text().splitlines()[0]
     student_log = (run / "logs" / "student.log").read_text()
     assert student_log.count("$ ") == 2 and "--resume" in student_log and "resumed from" in student_log

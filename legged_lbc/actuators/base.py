@@ -37,11 +37,27 @@ class ActuatorConfig:
     """Evaluate the actuator inside MuJoCo's physics step, run by the physics threads: pd as MuJoCo position
     servos, net as a compiled C callback. False (or net without a C compiler): in numpy between physics steps
     (same torques, up to float32 rounding for the net)."""
+    pd_blend_iterations: int = 0
+    """A drive curriculum for fine-tuning a policy trained on ideal PD onto this model: the torque is
+    (1 - w) model + w PD, with the PD share w falling linearly from 1 at training iteration 0 to 0 at this
+    iteration (docs/design.md §6); 0: off, the model alone. Evaluation and export always use the model alone."""
 
     def validate(self) -> None:
         valid = ("pd", "sea", "net", "reference_mlp", "reference_lstm")
         if self.type not in valid:
             raise ConfigError(f"actuator.type '{self.type}' is unknown; valid types: {list(valid)}")
+        if not isinstance(self.pd_blend_iterations, int) or self.pd_blend_iterations < 0:
+            raise ConfigError(f"actuator.pd_blend_iterations must be an integer >= 0 (0: off), got "
+                              f"{self.pd_blend_iterations!r}")
+        if self.pd_blend_iterations and self.type == "pd":
+            raise ConfigError("actuator.pd_blend_iterations blends ideal PD into another actuator model; with "
+                              "actuator.type=pd set it to 0")
+
+    def pd_weight(self, iteration: int) -> float:
+        """The ideal PD share of the torque at training iteration `iteration` (0 when the blend is off)."""
+        if self.pd_blend_iterations <= 0:
+            return 0.0
+        return max(0.0, 1.0 - iteration / self.pd_blend_iterations)
 
 
 def resolve_path(path: str) -> str:
@@ -85,7 +101,7 @@ def make_actuator(cfg: ActuatorConfig, num_envs: int, num_joints: int, dt: float
                 from legged_lbc.actuators.native_net import NativeNetActuator, NativeUnavailable
 
                 try:
-                    return NativeNetActuator(net, num_envs, num_joints, dt, effort_limit)
+                    return NativeNetActuator(net, num_envs, num_joints, dt, effort_limit, pd_gains=(kp, kd))
                 except NativeUnavailable as exc:
                     warnings.warn(f"actuator net runs in numpy (slower): {exc}", stacklevel=2)
             return NetActuator(net, num_envs, num_joints, dt, effort_limit)

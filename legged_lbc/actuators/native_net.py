@@ -83,7 +83,8 @@ def library() -> ctypes.CDLL:
     i32p, f32p, f64p = (np.ctypeslib.ndpointer(t, flags="C_CONTIGUOUS") for t in (np.int32, np.float32, np.float64))
     lib.lbc_net_create.restype = ctypes.c_int
     lib.lbc_net_create.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, i32p, i32p, f32p, ctypes.c_int, i32p,
-                                   f32p, f32p, f64p, i32p, i32p, i32p, ctypes.c_int, f64p, f64p, i32p]
+                                   f32p, f32p, f64p, i32p, i32p, i32p, ctypes.c_int, f64p, f64p, i32p, f64p, f64p,
+                                   f64p]
     lib.lbc_net_free.argtypes = [ctypes.c_int]
     lib.lbc_net_reset.argtypes = [ctypes.c_int, i32p, ctypes.c_int]
     lib.lbc_net_eval.argtypes = [ctypes.c_int, f64p, f64p, f64p, f64p]
@@ -103,7 +104,8 @@ class NativeNetActuator:
     """An `ActuatorNet` evaluated by the physics threads; `compute_torque` evaluates the same C code directly."""
 
     def __init__(self, net: ActuatorNet, num_envs: int, num_joints: int, dt: float, effort_limit: np.ndarray | None,
-                 max_substeps: int = 16) -> None:
+                 max_substeps: int = 16, pd_gains: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """`pd_gains`: (kp, kd) per joint of the ideal PD that `pd_weight` blends in (a drive curriculum)."""
         lib = library()
         lags = offset_lags([ms * 1e-3 for ms in net.history_ms], dt)
         history_steps(net.history_ms, dt)   # offsets must be multiples of dt, as for NetActuator
@@ -116,6 +118,12 @@ class NativeNetActuator:
         """Per-env motor-strength scale applied in the physics step (the env writes it at resets)."""
         self.torque_log = np.zeros((num_envs, max_substeps, num_joints))
         self.step_count = np.zeros(num_envs, dtype=np.int32)
+        self.pd_weight = np.zeros(1)
+        """The ideal PD share w of the torque, (1 - w) net + w PD, read by the callback every physics step (0: off)."""
+        zeros = np.zeros(num_joints)
+        kp, kd = ((zeros, zeros) if pd_gains is None else
+                  (np.broadcast_to(np.asarray(g, np.float64), (num_joints,)).copy() for g in pd_gains))
+        self._gains = (kp, kd)
         effort = (np.zeros(num_joints) if effort_limit is None
                   else np.broadcast_to(np.asarray(effort_limit, np.float64), (num_joints,)).copy())
         self._args = (np.array([a for a, _, _ in lags], np.int32), np.array([b for _, b, _ in lags], np.int32),
@@ -133,7 +141,8 @@ class NativeNetActuator:
         adr = [np.ascontiguousarray(a, np.int32) for a in (qpos_adr, qvel_adr, ctrl_adr)]
         self.slot = self._lib.lbc_net_create(self.num_envs, self.num_joints, len(lag0), lag0, lag1, lagw,
                                              len(dims) - 1, dims, w, b, effort, *adr, self.max_substeps,
-                                             self.scale, self.torque_log, self.step_count)
+                                             self.scale, self.torque_log, self.step_count, *self._gains,
+                                             self.pd_weight)
         if self.slot < 0:
             raise ValueError(f"native actuator net: unsupported layout (code {self.slot}; at most 64 joints, "
                              f"16 history offsets, 8 layers of width <= 128, 64 live contexts)")

@@ -12,6 +12,10 @@
  * ctrl holds the joint targets (at the actuators' ctrl addresses); the callback overwrites them with
  * torques, and logs each physics step's torques in a caller-owned buffer (for the reported actuator
  * forces and the benchmark's replay).
+ *
+ * PD blend (a drive curriculum): where the caller-owned weight w = *pd_weight is not 0, the torque is
+ * (1 - w) * net + w * clip(kp (target - q) - kd qd), before the motor-strength scale; w = 0 leaves the net's torque
+ * untouched (bit for bit).
  */
 #include <math.h>
 #include <stdlib.h>
@@ -33,6 +37,8 @@ typedef struct {
   float* biases[MAX_LAYERS];
   int qpos_adr[MAX_JOINTS], qvel_adr[MAX_JOINTS], ctrl_adr[MAX_JOINTS];
   double effort[MAX_JOINTS];
+  double kp[MAX_JOINTS], kd[MAX_JOINTS];
+  const double* pd_weight;           /* caller-owned scalar: the ideal PD share of the torque (0: the net alone) */
   float* hist;                       /* (E, H, J, 2) */
   int* ptr;                          /* (E,) */
   unsigned char* pending;            /* (E,) refill the history with the next sample */
@@ -130,6 +136,12 @@ static void eval_env(NetContext* c, int e, const double* target, const double* q
     double torque = (double)in[j][0];
     double lim = c->effort[j];
     if (lim > 0) torque = torque > lim ? lim : (torque < -lim ? -lim : torque);
+    if (c->pd_weight && *c->pd_weight != 0.0) {
+      const double w = *c->pd_weight;
+      double pd = c->kp[j] * (target[j] - q[j]) - c->kd[j] * qd[j];
+      if (lim > 0) pd = pd > lim ? lim : (pd < -lim ? -lim : pd);
+      torque = (1.0 - w) * torque + w * pd;
+    }
     if (scaled && c->scale) torque *= c->scale[(size_t)e * J + j];
     tau[j] = torque;
   }
@@ -168,7 +180,7 @@ int lbc_net_create(int num_envs, int num_joints, int num_lags, const int* lag0, 
                    const float* lagw, int num_layers, const int* dims, const float* weights,
                    const float* biases, const double* effort, const int* qpos_adr, const int* qvel_adr,
                    const int* ctrl_adr, int max_substeps, double* scale, double* torque_log,
-                   int* step_count) {
+                   int* step_count, const double* kp, const double* kd, const double* pd_weight) {
   if (num_joints > MAX_JOINTS || num_lags > 16 || num_layers > MAX_LAYERS || num_lags < 1) return -2;
   for (int l = 0; l <= num_layers; l++)
     if (dims[l] > MAX_WIDTH || dims[l] < 1) return -3;
@@ -203,7 +215,9 @@ int lbc_net_create(int num_envs, int num_joints, int num_lags, const int* lag0, 
   for (int j = 0; j < num_joints; j++) {
     c->effort[j] = effort ? effort[j] : 0.0;
     c->qpos_adr[j] = qpos_adr[j]; c->qvel_adr[j] = qvel_adr[j]; c->ctrl_adr[j] = ctrl_adr[j];
+    c->kp[j] = kp ? kp[j] : 0.0; c->kd[j] = kd ? kd[j] : 0.0;
   }
+  c->pd_weight = pd_weight;
   c->hist = (float*)calloc((size_t)num_envs * H * num_joints * 2, sizeof(float));
   c->ptr = (int*)calloc(num_envs, sizeof(int));
   c->pending = (unsigned char*)malloc(num_envs);

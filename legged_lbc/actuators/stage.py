@@ -7,6 +7,9 @@ strength is applied (docs/design.md §6).
   evaluate it without the GIL; strength is a per-env scale the callback multiplies by;
 - any other model (SEA, reference nets, non-native PD/net): numpy between physics steps; strength multiplies
   its torques.
+
+With `pd_blend_iterations` (a drive curriculum, docs/design.md §6) ideal PD is blended into the model's torque,
+its share set once per training iteration (`at_iteration`), in the callback for a native net.
 """
 
 from __future__ import annotations
@@ -25,8 +28,11 @@ class ActuatorStage:
     def __init__(self, cfg: ActuatorConfig, robot: Robot, num_envs: int, strength: bool) -> None:
         """Call before the `BatchedSim` is made from `robot.model` (native PD edits the model's actuators).
         `strength`: motor strength is randomized (set per env with `set_strength`)."""
-        self.robot, self.num_envs = robot, num_envs
+        self.robot, self.num_envs, self.cfg = robot, num_envs, cfg
         kp, kd = np.full(robot.num_joints, robot.cfg.kp), np.full(robot.num_joints, robot.cfg.kd)
+        self._pd = (kp, kd, robot.effort_limit)
+        self.pd_weight = 0.0
+        """The ideal PD share of the torque (the drive curriculum; 0: the model alone)."""
         self.native_pd = cfg.type == "pd" and cfg.native
         if self.native_pd:
             set_native_pd(robot.model, robot.ctrl_idx, kp, kd, robot.effort_limit)
@@ -71,7 +77,12 @@ class ActuatorStage:
 
         def torque(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
             target = joint_targets[:, next(substep)] if per_step else joint_targets
-            tau = self.model.compute_torque(target, qpos[:, r.qpos_idx], qvel[:, r.qvel_idx])
+            q, qd = qpos[:, r.qpos_idx], qvel[:, r.qvel_idx]
+            tau = self.model.compute_torque(target, q, qd)
+            if self.pd_weight:
+                kp, kd, limit = self._pd
+                pd = np.clip(kp * (target - q) - kd * qd, -limit, limit)
+                tau = (1.0 - self.pd_weight) * tau + self.pd_weight * pd
             if self.strength is not None:
                 tau = tau * self.strength
             ctrl = np.empty_like(tau)
@@ -79,6 +90,14 @@ class ActuatorStage:
             return ctrl
 
         self.sim.step(torque, substeps)
+
+    def at_iteration(self, iteration: int) -> None:
+        """Set the PD share the drive curriculum gives training iteration `iteration` (a no-op when it is off)."""
+        if not self.cfg.pd_blend_iterations:
+            return
+        self.pd_weight = self.cfg.pd_weight(iteration)
+        if isinstance(self.model, NativeNetActuator):
+            self.model.pd_weight[0] = self.pd_weight
 
     def set_strength(self, env_ids: np.ndarray, scale: np.ndarray) -> None:
         """New motor strength (n, joints) for `env_ids`, applied where the actuator runs."""

@@ -87,6 +87,7 @@ def attach_progress_logger(runner: OnPolicyRunner, env: LeggedEnv, cfg_dict: dic
 
     def per_iteration(it: int, stats: dict) -> None:
         distributed.end_iteration(env, it, ctx)
+        env.actuator.at_iteration(it + 1)
         if on_iteration is not None:
             on_iteration(it, stats)
         stop = distributed.STOP.agreed(ctx)
@@ -251,6 +252,7 @@ def learn(runner: OnPolicyRunner, env: LeggedEnv, run_dir: Path, max_iterations:
     main = ctx.is_main
     distributed.broadcast_curriculum(env, runner.train_cfg.seed, ctx)
     remaining = max_iterations - runner.current_learning_iteration
+    env.actuator.at_iteration(runner.current_learning_iteration)   # the drive curriculum's share (if any)
     runner.logger.bar.n = runner.current_learning_iteration
     runner.start_wall_clock()
     try:
