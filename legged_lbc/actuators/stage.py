@@ -18,6 +18,7 @@ import numpy as np
 
 from legged_lbc.actuators.base import ActuatorConfig, make_actuator
 from legged_lbc.actuators.native_net import NativeNetActuator, install_callback
+from legged_lbc.actuators.pd import PDActuator
 from legged_lbc.sim.batched import BatchedSim, StepCallback
 from legged_lbc.sim.robot import Robot, set_native_pd
 
@@ -30,7 +31,7 @@ class ActuatorStage:
         `strength`: motor strength is randomized (set per env with `set_strength`)."""
         self.robot, self.num_envs, self.cfg = robot, num_envs, cfg
         kp, kd = np.full(robot.num_joints, robot.cfg.kp), np.full(robot.num_joints, robot.cfg.kd)
-        self._pd = (kp, kd, robot.effort_limit)
+        self._pd = PDActuator(kp, kd, robot.effort_limit)
         self.pd_weight = 0.0
         """The ideal PD share of the torque (the drive curriculum; 0: the model alone)."""
         self.native_pd = cfg.type == "pd" and cfg.native
@@ -80,9 +81,7 @@ class ActuatorStage:
             q, qd = qpos[:, r.qpos_idx], qvel[:, r.qvel_idx]
             tau = self.model.compute_torque(target, q, qd)
             if self.pd_weight:
-                kp, kd, limit = self._pd
-                pd = np.clip(kp * (target - q) - kd * qd, -limit, limit)
-                tau = (1.0 - self.pd_weight) * tau + self.pd_weight * pd
+                tau = (1.0 - self.pd_weight) * tau + self.pd_weight * self._pd.compute_torque(target, q, qd)
             if self.strength is not None:
                 tau = tau * self.strength
             ctrl = np.empty_like(tau)
