@@ -16,7 +16,8 @@ install: $(STAMP)
 test: $(STAMP)
 	MUJOCO_GL=egl $(PY) -m pytest -q tests
 
-# The whole pipeline (flat teacher, PD then on the actuator net → rough teacher → student → ONNX → report → video)
+# The whole pipeline (flat teacher, PD then on the actuator net → rough teacher → student → ONNX → report → verdict
+# against the shipped policies → video)
 # into one run folder;
 # PRESET=quick runs it at toy scale, FROM=rough_teacher starts from the shipped teacher (see scripts/pipeline.py);
 # NPROC=K runs the training stages as K data-parallel torchrun processes (env.num_envs per process).

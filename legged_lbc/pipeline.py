@@ -1,6 +1,6 @@
 """The whole pipeline in one run folder: flat teacher (ideal PD joints, then fine-tuned onto the actuator net)
-→ rough teacher (and its ONNX export) → DAgger student → ONNX export → evaluation report → video
-(`scripts/pipeline.py`, `make train`).
+→ rough teacher (and its ONNX export) → DAgger student → ONNX export → evaluation report → its verdict against
+the shipped policies → video (`scripts/pipeline.py`, `make train`).
 
 Each stage is a script run in a subprocess with its log in `<run>/logs/<stage>.log`. A stage whose output
 exists is skipped; an interrupted training stage resumes from its last checkpoint; a failed stage stops the
@@ -49,6 +49,7 @@ STAGES = (
     Stage("student", "student.pt", "student.pt"),
     Stage("onnx", "student.onnx"),
     Stage("report", "report/report.md"),
+    Stage("verdict", "report/verdict.md"),
     Stage("video", "student.mp4"),
 )
 STAGE_NAMES = [s.name for s in STAGES]
@@ -130,6 +131,8 @@ def stage_command(stage: str, run: Path, preset: Preset, nproc: int = 1) -> list
     if stage == "report":
         return _py("evaluate.py", "--suite", str(REPO_ROOT / preset.suite), "--policy", str(run / "rough_teacher.pt"),
                    "--policy", str(run / "student.pt"), "--out", str(run / "report"))
+    if stage == "verdict":   # the run's teacher and student against the shipped ones (docs/design.md §9)
+        return _py("compare_reports.py", "--pipeline-run", str(run))
     if stage == "video":
         return _py("play.py", "--policy", str(run / "student.onnx"), "--terrain", "stairs:step_height=0.1,step_width=0.3",
                    "--video", str(run / "student.mp4"), *preset.video)

@@ -1,6 +1,8 @@
 #!/usr/bin/env python
 """One command from nothing to a deployable student, in one run folder: flat teacher → rough teacher → DAgger
-student → ONNX export → evaluation report → video (`make train` runs this).
+student → ONNX export → evaluation report → verdict → video (`make train` runs this). The verdict
+(<run>/report/verdict.md) compares the run's teacher and student with the shipped ones, row by row on the suite's
+deciding rows (scripts/compare_reports.py).
 
 A stage whose output exists is skipped; an interrupted training stage resumes from its last checkpoint
 (rerun the same command); a failed stage stops the pipeline and names its log (<run>/logs/<stage>.log).

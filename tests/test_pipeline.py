@@ -47,12 +47,13 @@ def test_sigkill_in_the_student_stage_then_rerun_finishes_without_redoing_the_te
     student_log = (run / "logs" / "student.log").read_text()
     assert student_log.count("$ ") == 2 and "--resume" in student_log and "resumed from" in student_log
     for output in ("teacher_rough.onnx", "student.pt", "student.onnx", "report/report.md", "report/report.json",
-                   "student.mp4"):
+                   "report/verdict.md", "student.mp4"):
         assert (run / output).stat().st_size > 0, output
     recorded = json.loads((run / "pipeline.json").read_text())
     status = recorded["stages"]
     assert all(s["status"] == "done" for s in status.values()) and list(status) == [
-        "flat_teacher_pd", "flat_teacher", "rough_teacher", "teacher_onnx", "student", "onnx", "report", "video"]
+        "flat_teacher_pd", "flat_teacher", "rough_teacher", "teacher_onnx", "student", "onnx", "report", "verdict",
+        "video"]
     sessions = recorded["provenance"]["sessions"]     # one per invocation: the killed one and the rerun
     assert len(sessions) == 2 and all(len(x["commit"]) == 40 and x["cpu"] and x["preset"] == "quick" for x in sessions)
     assert all(s["commit"] == sessions[0]["commit"] for s in status.values())

@@ -92,3 +92,25 @@ def test_shipped_student_not_worse_than_its_teacher():
                          axes=("hills", "steps", "stairs_up", "stairs_down"), min_reference_success=0.5)
     assert len(rows) >= 8
     assert [r for r in rows if r["verdict"] == "worse"] == []
+
+
+def test_pipeline_run_verdict_writes_all_three_comparisons(tmp_path):
+    """The pipeline's verdict stage: its teacher and student against the shipped ones and the student against its
+    teacher; worse rows are reported, not an error; a run without a report is refused in one line."""
+    run = tmp_path / "run"
+    (run / "report").mkdir(parents=True)
+    _report(run / "report", "report.json", [_row(f"{run}/rough_teacher.pt", "stairs_up", 0.12, 0.5, 0.3),
+                                            _row(f"{run}/student.pt", "stairs_up", 0.12, 0.55, 0.3)])
+    shipped = _report(tmp_path, "shipped.json", [_row("export/anymal_c/teacher_rough.pt", "stairs_up", 0.12, 1.0, 0.15),
+                                                 _row("export/anymal_c/student.pt", "stairs_up", 0.12, 1.0, 0.15),
+                                                 _row("export/anymal_c/baselines/student_bc_300.pt", "stairs_up", 0.12,
+                                                      0.5, 0.3)])
+    script = [sys.executable, str(REPO_ROOT / "scripts" / "compare_reports.py"), "--pipeline-run", str(run),
+              "--shipped-report", str(shipped)]
+    out = subprocess.run(script, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    verdicts = [[r["verdict"] for r in c["rows"]] for c in json.loads((run / "report" / "verdict.json").read_text())]
+    assert verdicts == [["worse"], ["worse"], ["not worse"]]
+    assert (run / "report" / "verdict.md").read_text().count("1 worse: stairs_up 0.12 (nominal)") == 2
+    missing = subprocess.run(script[:-4] + ["--pipeline-run", str(tmp_path / "none")], capture_output=True, text=True)
+    assert missing.returncode == 2 and "no suite report" in missing.stderr and "Traceback" not in missing.stderr

@@ -29,9 +29,10 @@ class Side:
     label: str
 
 
-def load_side(spec: str) -> Side:
-    """'REPORT.json:POLICY' (POLICY: the end of the policy path as the report names it, e.g. 'student.pt')."""
-    path, sep, policy = spec.rpartition(":")
+def load_side(spec: str | tuple[Path, str]) -> Side:
+    """'REPORT.json:POLICY' or (REPORT.json, POLICY); POLICY: the end of the policy path as the report names it,
+    e.g. 'student.pt'."""
+    path, sep, policy = (str(spec[0]), ":", spec[1]) if isinstance(spec, tuple) else spec.rpartition(":")
     if not sep or not path or not policy:
         raise ConfigError(f"'{spec}' is not REPORT.json:POLICY (e.g. export/anymal_c/report/report.json:student.pt)")
     if not Path(path).is_file():
@@ -105,3 +106,31 @@ def verdict_markdown(rows: list[dict], candidate: Side, reference: Side) -> str:
     text.append(f"\n{len(rows)} rows: {better} better, {len(rows) - better - len(worse)} not worse, {len(worse)} worse"
                 + (f": {', '.join(worse)}" if worse else ""))
     return "\n".join(text) + "\n"
+
+
+PIPELINE_COMPARISONS = (   # (title, candidate, reference, terrain rows only, min reference success)
+    ("the pipeline's rough teacher against the shipped teacher", ("run", "rough_teacher.pt"),
+     ("shipped", "teacher_rough.pt"), False, 0.0),
+    ("the pipeline's student against the shipped student", ("run", "student.pt"), ("shipped", "student.pt"), False, 0.0),
+    ("the pipeline's student against its own teacher, on the terrain rows where the teacher succeeds in at least "
+     "half the episodes", ("run", "student.pt"), ("run", "rough_teacher.pt"), True, 0.5),
+)
+
+
+def pipeline_verdict(run_report: Path, shipped_report: Path) -> tuple[str, list[dict]]:
+    """A pipeline run's teacher and student against the shipped ones and the student against its teacher: the
+    markdown and, per comparison, its rows (none where the reports share no deciding rows, e.g. the quick preset's
+    suite)."""
+    reports = {"run": run_report, "shipped": shipped_report}
+    text, out = [f"# {run_report.parent.parent.name} against the shipped policies\n"], []
+    for title, cand, ref, terrain, min_ref in PIPELINE_COMPARISONS:
+        c, r = load_side((reports[cand[0]], cand[1])), load_side((reports[ref[0]], ref[1]))
+        try:
+            rows = compare_sides(c, r, axes=TERRAIN_AXES if terrain else None, min_reference_success=min_ref)
+        except ConfigError as e:
+            rows, why = [], str(e)
+        else:
+            why = "no deciding rows on the same episodes in both reports"
+        text.append(f"\n## {title}\n\n" + (verdict_markdown(rows, c, r) if rows else f"{why}\n"))
+        out.append({"comparison": title, "candidate": c.label, "reference": r.label, "rows": rows})
+    return "".join(text), out
