@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """One policy's evaluation-suite rows against another's, row by row: better / not worse / worse by the comparison
-rule (docs/design.md §9: not worse = success ≥ reference − 0.10 and lin error ≤ reference + 0.02 m/s; better =
-success ≥ reference + 0.10), on the deciding rows (64 episodes) both reports ran with the same seed.
+rule (docs/design.md §9: not worse = success ≥ reference − 0.10 and, where both succeed in ≥ 90 % of the episodes,
+lin error ≤ reference + 0.02 m/s; better = success ≥ reference + 0.10), on the deciding rows (64 episodes) both reports ran with the same seed.
 Exit status 1 when a row is worse (so a script can gate on it).
 
 --pipeline-run RUN (the pipeline's `verdict` stage) writes RUN/report/verdict.md and verdict.json: the run's rough
@@ -29,6 +29,7 @@ from pathlib import Path
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError
+from legged_lbc.files import write_atomic
 from legged_lbc.eval.suite_verdict import TERRAIN_AXES, compare_sides, load_side, pipeline_verdict, verdict_markdown
 
 SHIPPED_REPORT = REPO_ROOT / "export" / "anymal_c" / "report" / "report.json"
@@ -41,8 +42,8 @@ def pipeline_run(run: Path, shipped: Path) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(text, end="")
-    (run / "report" / "verdict.json").write_text(json.dumps(comparisons, indent=1))
-    (run / "report" / "verdict.md").write_text(text)   # last: the stage's output
+    write_atomic(run / "report" / "verdict.json", lambda f: f.write(json.dumps(comparisons, indent=1).encode()))
+    write_atomic(run / "report" / "verdict.md", lambda f: f.write(text.encode()))   # last: the stage's output
     return 0
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError
-from legged_lbc.eval.suite_verdict import compare_sides, load_side, row_verdict
+from legged_lbc.eval.suite_verdict import TERRAIN_AXES, compare_sides, load_side, row_verdict
 
 SHIPPED_REPORT = REPO_ROOT / "export" / "anymal_c" / "report" / "report.json"
 
@@ -89,7 +89,7 @@ def test_shipped_student_not_worse_than_its_teacher():
     teacher = next(p for p in report["policies"] if p.endswith("teacher_rough.pt"))
     student = next(p for p in report["policies"] if p.endswith("/student.pt"))
     rows = compare_sides(load_side(f"{SHIPPED_REPORT}:{student}"), load_side(f"{SHIPPED_REPORT}:{teacher}"),
-                         axes=("hills", "steps", "stairs_up", "stairs_down"), min_reference_success=0.5)
+                         axes=TERRAIN_AXES, min_reference_success=0.5)
     assert len(rows) >= 8
     assert [r for r in rows if r["verdict"] == "worse"] == []
 

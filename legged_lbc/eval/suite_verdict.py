@@ -1,6 +1,6 @@
 """One policy's suite rows against another's, row by row, by the comparison rule of docs/design.md §9: on the
-same seeded episodes, "not worse" = success ≥ the reference's − 0.10 and lin tracking error ≤ the reference's
-+ 0.02 m/s, "better" = success ≥ the reference's + 0.10. Either side may come from its own report (a new
+same seeded episodes, "not worse" = success ≥ the reference's − 0.10 and, where both succeed in ≥ 90 % of the
+episodes, lin tracking error ≤ the reference's + 0.02 m/s; "better" = success ≥ the reference's + 0.10. Either side may come from its own report (a new
 pipeline's output against the shipped set) or both from one (the student against its teacher)."""
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from legged_lbc.config import ConfigError
+from legged_lbc.eval.difficulty import SWEEPS
 
 SUCCESS_MARGIN = 0.10
 """Success-rate margin of "not worse" and "better" (docs/design.md §9)."""
@@ -18,12 +19,14 @@ TRACKING_MARGIN = 0.02
 TRACKING_MIN_SUCCESS = 0.9
 """Tracking is judged where both policies succeed in at least this share of the episodes: where they fall or stall,
 the error measures the failure, which success already counts."""
-TERRAIN_AXES = ("hills", "steps", "stairs_up", "stairs_down")
+TERRAIN_AXES = tuple(SWEEPS)
+"""The suite's terrain-difficulty axes (hills, steps, stairs_up, stairs_down)."""
 
 
 @dataclass(frozen=True)
 class Side:
-    """One policy's rows in one suite report: `path` of report.json, `policy` a suffix of the policy's path."""
+    """One policy's rows in one suite report: the parsed report.json, the policy's path as the report names it,
+    and 'REPORT:POLICY' for tables and errors."""
     report: dict
     policy: str
     label: str
@@ -69,10 +72,10 @@ def compare_sides(candidate: Side, reference: Side, deciding_only: bool = True, 
     """Every row both sides ran on the same episodes (same seed and count; deciding rows only by default, those
     with more episodes than the suite's plot rows), optionally only `axes` and rows where the reference's success
     is ≥ `min_reference_success`."""
-    for side in (candidate, reference):
-        if side.report["suite"]["seed"] != candidate.report["suite"]["seed"]:
-            raise ConfigError(f"{side.label}: suite seed {side.report['suite']['seed']} differs from "
-                              f"{candidate.report['suite']['seed']}: the rows are not paired")
+    seeds = candidate.report["suite"]["seed"], reference.report["suite"]["seed"]
+    if seeds[0] != seeds[1]:
+        raise ConfigError(f"{reference.label}: suite seed {seeds[1]} differs from {candidate.label}'s {seeds[0]}: "
+                          f"the rows are not paired")
     ref_rows, out = _rows(reference), []
     for key, c in _rows(candidate).items():
         r = ref_rows.get(key)
