@@ -1,7 +1,8 @@
 #!/usr/bin/env python
 """One policy's evaluation-suite rows against another's, row by row: better / not worse / worse by the comparison
 rule (docs/design.md §9: not worse = success ≥ reference − 0.10 and, where both succeed in ≥ 90 % of the episodes,
-lin error ≤ reference + 0.02 m/s; better = success ≥ reference + 0.10), on the deciding rows (64 episodes) both reports ran with the same seed.
+lin error ≤ reference + 0.02 m/s; better = success ≥ reference + 0.10), on the deciding rows (64 episodes) both
+reports ran with the same seed.
 Exit status 1 when a row is worse (so a script can gate on it).
 
 --pipeline-run RUN (the pipeline's `verdict` stage) writes RUN/report/verdict.md and verdict.json: the run's rough

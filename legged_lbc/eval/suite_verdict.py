@@ -1,7 +1,8 @@
 """One policy's suite rows against another's, row by row, by the comparison rule of docs/design.md §9: on the
 same seeded episodes, "not worse" = success ≥ the reference's − 0.10 and, where both succeed in ≥ 90 % of the
-episodes, lin tracking error ≤ the reference's + 0.02 m/s; "better" = success ≥ the reference's + 0.10. Either side may come from its own report (a new
-pipeline's output against the shipped set) or both from one (the student against its teacher)."""
+episodes, lin tracking error ≤ the reference's + 0.02 m/s; "better" = success ≥ the reference's + 0.10. Either side
+may come from its own report (a new pipeline's output against the shipped set) or both from one (the student
+against its teacher)."""
 
 from __future__ import annotations
 
@@ -32,10 +33,9 @@ class Side:
     label: str
 
 
-def load_side(spec: str | tuple[Path, str]) -> Side:
-    """'REPORT.json:POLICY' or (REPORT.json, POLICY); POLICY: the end of the policy path as the report names it,
-    e.g. 'student.pt'."""
-    path, sep, policy = (str(spec[0]), ":", spec[1]) if isinstance(spec, tuple) else spec.rpartition(":")
+def load_side(spec: str) -> Side:
+    """'REPORT.json:POLICY' (POLICY: the end of the policy path as the report names it, e.g. 'student.pt')."""
+    path, sep, policy = spec.rpartition(":")
     if not sep or not path or not policy:
         raise ConfigError(f"'{spec}' is not REPORT.json:POLICY (e.g. export/anymal_c/report/report.json:student.pt)")
     if not Path(path).is_file():
@@ -127,7 +127,7 @@ def pipeline_verdict(run_report: Path, shipped_report: Path) -> tuple[str, list[
     reports = {"run": run_report, "shipped": shipped_report}
     text, out = [f"# {run_report.parent.parent.name} against the shipped policies\n"], []
     for title, cand, ref, terrain, min_ref in PIPELINE_COMPARISONS:
-        c, r = load_side((reports[cand[0]], cand[1])), load_side((reports[ref[0]], ref[1]))
+        c, r = load_side(f"{reports[cand[0]]}:{cand[1]}"), load_side(f"{reports[ref[0]]}:{ref[1]}")
         try:
             rows = compare_sides(c, r, axes=TERRAIN_AXES if terrain else None, min_reference_success=min_ref)
         except ConfigError as e:
