@@ -9,10 +9,11 @@ artifacts in `export/anymal_c/` instead of training them. Presets scale the stag
 check an install or a change end to end in minutes; its policies need not walk). `<run>/pipeline.json` holds
 each stage's status and wall time, and the run's provenance (commit, CPU, preset, processes).
 
-The flat teacher is bootstrapped with ideal PD joints (through the actuator net from scratch it does not learn
-to track: docs/design.md §6) and then fine-tuned on flat ground through the net, so the rough stage starts
-from a teacher that walks on the drive it trains with (docs/design.md §7: started from the PD teacher, the
-rough stage spent its first 0.6 h relearning to walk).
+The flat teacher is bootstrapped with ideal PD joints on elliptic friction cones (through the actuator net from
+scratch it does not learn to track: docs/design.md §6; from a PD teacher trained on pyramidal cones the rough
+teacher climbed worse: §7) and then fine-tuned on flat ground through the net, so the rough stage starts from a
+teacher that walks on the drive it trains with (docs/design.md §7: started from the PD teacher, the rough stage
+spent its first 0.6 h relearning to walk).
 """
 
 from __future__ import annotations
@@ -59,8 +60,13 @@ ACTUATOR_NET = ["env.actuator.type=net", "env.actuator.path=export/anymal_c/actu
 DRIVE_CURRICULUM = ["env.actuator.pd_blend_iterations=400"]
 """The PD teacher meets the net through a PD share falling to 0 over 400 iterations: switched at once, it falls on
 the net and one run of the stage settled into stepping in place (docs/design.md §6)."""
+PD_BOOTSTRAP_CONTACTS = ["env.sim.cone=elliptic", "env.sim.impratio=100"]
+"""The PD bootstrap on elliptic friction cones at impratio 100, the contacts the shipped `teacher_flat.pt` was trained
+on; the stages after it keep the pyramidal cones at 10 that make rough terrain cheap (docs/design.md §2). From this
+stage on pyramidal cones the rough teacher did worse at iteration 3000 on hills 1.0 and stairs down (two seeds) than
+from it on elliptic cones (one draw; docs/design.md §7, "The PD teacher's contacts")."""
 TEACHER_STAGES = {   # stage → (config, the stage output it starts from, overrides)
-    "flat_teacher_pd": ("teacher_flat.yaml", None, []),
+    "flat_teacher_pd": ("teacher_flat.yaml", None, PD_BOOTSTRAP_CONTACTS),
     "flat_teacher": ("teacher_flat.yaml", "flat_teacher_pd.pt", ACTUATOR_NET + DRIVE_CURRICULUM),
     "rough_teacher": ("teacher_rough.yaml", "flat_teacher.pt", []),
 }
