@@ -14,8 +14,7 @@ env:
   # the teacher did not learn to track (lin err 0.60 m/s after 1000 iterations, vs 0.15 reached at iteration 839
   # with PD; `benchmark.py walk`). configs/teacher_rough.yaml fine-tunes through the net (docs/design.md §6).
   actuator: {type: pd}
-  # The pipeline's PD bootstrap adds env.sim.cone=elliptic env.sim.impratio=100: from a PD teacher trained on the
-  # default pyramidal cones the rough teacher did worse on hills and stairs down (legged_lbc/pipeline.py; docs/design.md §7).
+  # The pipeline's PD bootstrap runs this on elliptic cones (legged_lbc/pipeline.py PD_BOOTSTRAP_CONTACTS).
   commands:
     lin_vel_x: [-1.0, 1.0]
     lin_vel_y: [-0.5, 0.5]

@@ -11,9 +11,9 @@ each stage's status and wall time, and the run's provenance (commit, CPU, preset
 
 The flat teacher is bootstrapped with ideal PD joints on elliptic friction cones (through the actuator net from
 scratch it does not learn to track: docs/design.md §6; from a PD teacher trained on pyramidal cones the rough
-teacher climbed worse: §7) and then fine-tuned on flat ground through the net, so the rough stage starts from a
-teacher that walks on the drive it trains with (docs/design.md §7: started from the PD teacher, the rough stage
-spent its first 0.6 h relearning to walk).
+teacher did worse on hills and stairs down: §7) and then fine-tuned on flat ground through the net, so the rough
+stage starts from a teacher that walks on the drive it trains with (docs/design.md §7: started from the PD
+teacher, the rough stage spent its first 0.6 h relearning to walk).
 """
 
 from __future__ import annotations

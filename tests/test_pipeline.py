@@ -12,10 +12,10 @@ import sys
 import time
 
 import pytest
-import torch
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError
+from legged_lbc.learning.policy import checkpoint_train_config
 from legged_lbc.pipeline import run_pipeline
 
 SCRIPT = str(REPO_ROOT / "scripts" / "pipeline.py")
@@ -46,9 +46,9 @@ def test_sigkill_in_the_student_stage_then_rerun_finishes_without_redoing_the_te
     assert "env.actuator.pd_blend_iterations=400" in flat_cmd   # the drive curriculum
     assert "env.actuator.type" not in (run / "logs" / "flat_teacher_pd.log").read_text().splitlines()[0]
     # the PD bootstrap trains on elliptic cones, the stages after it on the default pyramidal ones (design §7)
-    contacts = {stage: torch.load(run / f"{stage}.pt", weights_only=True)["infos"]["config"]["env"]["sim"]
-                for stage in ("flat_teacher_pd", "flat_teacher", "rough_teacher")}
-    assert [(c["cone"], c["impratio"]) for c in contacts.values()] == [("elliptic", 100.0)] + [("pyramidal", 10.0)] * 2
+    sims = [checkpoint_train_config(run / f"{stage}.pt").env.sim
+            for stage in ("flat_teacher_pd", "flat_teacher", "rough_teacher")]
+    assert [(c.cone, c.impratio) for c in sims] == [("elliptic", 100.0)] + [("pyramidal", 10.0)] * 2
     student_log = (run / "logs" / "student.log").read_text()
     assert student_log.count("$ ") == 2 and "--resume" in student_log and "resumed from" in student_log
     for output in ("teacher_rough.onnx", "student.pt", "student.onnx", "report/report.md", "report/report.json",
