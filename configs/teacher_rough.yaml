@@ -5,6 +5,10 @@
 seed: 1
 max_iterations: 3000
 save_interval: 25
+# The run ends with the greedy soup of its own checkpoints every 100 iterations over the last 1000, scored on the
+# acceptance rows (32 episodes, seed 7; legged_lbc/eval/run_soup.py): neighbouring checkpoints trade skills, and on
+# three runs the soup was better than the last checkpoint on some row in two and not worse in any (docs/design.md §7).
+soup_greedy: {enabled: true, window: 1000, every: 100}
 ppo:
   num_mini_batches: 2
   desired_kl: 0.02       # fine-tuning (docs/design.md §7): at 0.01 the adaptive lr sat at 2e-5..5e-5 and tracking did not improve

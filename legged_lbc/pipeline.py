@@ -87,7 +87,8 @@ PRESETS = {
     "quick": Preset(
         flat_teacher_pd=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
         flat_teacher=["env.num_envs=32", "max_iterations=4", "save_interval=2", "num_steps_per_env=12"],
-        rough_teacher=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
+        rough_teacher=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12",
+                       "soup_greedy.episodes=2", "soup_greedy.seconds=1"],
         student=["env.num_envs=32", "max_iterations=6", "save_interval=2", "num_steps_per_env=12"],
         suite="configs/eval_suite_quick.yaml", video=["--seconds", "5"]),
 }
@@ -146,8 +147,8 @@ def stage_command(stage: str, run: Path, preset: Preset, nproc: int = 1) -> list
 
 
 def _finish_training(stage: str, run: Path) -> None:
-    """Copy the training's output to the stage's output (atomically): its `soup.pt` where the config averages its
-    last checkpoints (`soup_last`), else its last checkpoint."""
+    """Copy the training's output to the stage's output (atomically): its `soup.pt` where the config ends with a
+    soup (`soup_last`, `soup_greedy`: the rough teacher's), else its last checkpoint."""
     from legged_lbc.learning.checkpoint import Checkpoint, save_checkpoint
     from legged_lbc.learning.soup import SOUP
 

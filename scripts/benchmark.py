@@ -16,7 +16,8 @@
              time and env steps at which they held, steps/s, the CPU, a success-vs-wall-time plot; --soup N
              averages the last N checkpoints as the last step of a run that did not hold.
   teacher-soup  the teacher benchmark's last step for a run folder: the uniform average of its last N checkpoints
-             (up to an iteration), checked on the acceptance rows and confirmed like a checkpoint of the run.
+             (up to an iteration), or with --greedy the greedy soup of its checkpoints scored on the acceptance rows
+             (legged_lbc/eval/run_soup.py), checked on the rows and confirmed like a checkpoint of the run.
   teacher-compare  teacher benchmark runs side by side at equal wall time and equal env steps (a markdown table
              of every acceptance row, ✓ where it holds, and one plot panel per row); a run's --lineage (training
              before it, e.g. the flat teacher's fine-tune onto the actuator net) counts toward its clock and steps.
@@ -38,6 +39,7 @@ Examples:
   python scripts/benchmark.py teacher --init-from export/anymal_c/teacher_flat.pt --time-limit-h 6 \\
       --run-dir runs/bench_teacher --soup 8 --json teacher.json --plot teacher.png
   python scripts/benchmark.py teacher-soup --run-dir runs/bench_teacher --last 8 --upto 3075 --json soup.json
+  python scripts/benchmark.py teacher-soup --run-dir runs/bench_teacher --greedy --window 1000 --every 100
   python scripts/benchmark.py teacher-compare --run base=runs/bt_base.json --run c1=runs/bt_c1 \\
       --lineage c1=943,6.1e6 --at-h 1,2 --at-steps 15e6,25e6 --plot compare.png
   python scripts/benchmark.py finetune-curve --run-dir runs/student_rl_menagerie --every 2 --plot curve.png
@@ -185,6 +187,11 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--run-dir", required=True, help="a `benchmark.py teacher --run-dir` folder")
     s.add_argument("--last", type=int, default=8, help="average this many of its last checkpoints (>= 2)")
     s.add_argument("--upto", type=int, help="leave out checkpoints after this iteration (e.g. an env-step budget)")
+    s.add_argument("--greedy", action="store_true", help="the greedy soup of the run's checkpoints every --every "
+                   "iterations over its last --window, scored on the rows (the config's soup_greedy) instead")
+    s.add_argument("--window", type=int, default=1000, help="--greedy: candidates from the last this many iterations")
+    s.add_argument("--every", type=int, default=100, help="--greedy: a candidate every this many iterations")
+    s.add_argument("--score-seed", type=int, default=7, help="--greedy: the seed of the scoring episodes")
     for flag, default in (("--episodes", 32), ("--confirm-episodes", 64), ("--eval-seed", 123), ("--confirm-seed", 11)):
         s.add_argument(flag, type=int, default=default)
     s.add_argument("--seconds", type=float, default=10.0, help="episode length of the checks [s]")
@@ -279,15 +286,22 @@ def main(argv: list[str] | None = None) -> int:
             from legged_lbc.learning.checkpoint import run_checkpoints
             from legged_lbc.learning.policy import checkpoint_train_config
 
+            from legged_lbc.learning.soup import GreedySoupConfig
+
             if args.last < 2:
                 s.error(f"--last must be >= 2, got {args.last}")
+            greedy = None
+            if args.greedy:
+                greedy = GreedySoupConfig(enabled=True, window=args.window, every=args.every, episodes=args.episodes,
+                                          seconds=args.seconds, seed=args.score_seed)
+                greedy.validate()
             rows = select_rows(args.rows)
             found = run_checkpoints(args.run_dir, args.upto)
             if not found:
                 raise ConfigError(f"'{args.run_dir}' holds no model_<iteration>.pt"
                                   f"{f' up to iteration {args.upto}' if args.upto is not None else ''}")
             out = soup_step(args.run_dir, checkpoint_train_config(found[-1]).env, rows, args.last, args.upto,
-                            args.episodes, args.confirm_episodes, args.seconds, args.eval_seed, args.confirm_seed)
+                            args.episodes, args.confirm_episodes, args.seconds, args.eval_seed, args.confirm_seed, greedy)
             out.update(run_dir=str(args.run_dir), upto=args.upto, cpu=cpu_name())
         elif args.cmd == "teacher-compare":
             return teacher_compare(args, c)

@@ -10,6 +10,8 @@ TensorBoard: tensorboard --logdir runs
 Ctrl-C or SIGTERM (e.g. `kill PID` of a nohup run) stops after saving a checkpoint and the curriculum plots.
 Under torchrun env.num_envs is per process (the total is the world size times it); a stop on any rank is
 agreed by all at the end of the iteration, then rank 0 saves (README "Distributed training").
+With `soup_greedy.enabled` (configs/teacher_rough.yaml) the run ends with its greedy soup, `soup.pt` in the run
+folder, scored on the acceptance rows (legged_lbc/eval/run_soup.py); `--resume` of a finished run only makes it.
 """
 
 from __future__ import annotations
@@ -57,8 +59,13 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = distributed.shared_run_dir(run_dir)
     except (ConfigError, CheckpointError) as exc:
         distributed.fail(parser, str(exc))
-    return run_training(ctx, run_dir, cfg, bool(args.resume), args.time_limit_min,
+    code = run_training(ctx, run_dir, cfg, bool(args.resume), args.time_limit_min,
                         lambda: train(cfg, run_dir, resume=bool(args.resume), init_from=args.init_from))
+    if code == 0 and ctx.is_main and cfg.soup_greedy.enabled:   # after the process group is closed
+        from legged_lbc.eval.run_soup import finish_with_greedy_soup
+
+        finish_with_greedy_soup(run_dir, cfg)
+    return code
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ import pytest
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.config import ConfigError
+from legged_lbc.learning.checkpoint import Checkpoint
 from legged_lbc.learning.policy import checkpoint_train_config
 from legged_lbc.pipeline import run_pipeline
 
@@ -49,6 +50,10 @@ def test_sigkill_in_the_student_stage_then_rerun_finishes_without_redoing_the_te
     sims = [checkpoint_train_config(run / f"{stage}.pt").env.sim
             for stage in ("flat_teacher_pd", "flat_teacher", "rough_teacher")]
     assert [(c.cone, c.impratio) for c in sims] == [("elliptic", 100.0)] + [("pyramidal", 10.0)] * 2
+    # the rough stage's output is its greedy soup (configs/teacher_rough.yaml soup_greedy), made once
+    soup_report = json.loads((run / "rough_teacher" / "soup_greedy.json").read_text())
+    assert soup_report["last"] == "model_5.pt" and soup_report["episodes"] == 2
+    assert Checkpoint.load(run / "rough_teacher.pt").infos["soup_scoring_s"] > 0
     student_log = (run / "logs" / "student.log").read_text()
     assert student_log.count("$ ") == 2 and "--resume" in student_log and "resumed from" in student_log
     for output in ("teacher_rough.onnx", "student.pt", "student.onnx", "report/report.md", "report/report.json",

@@ -11,6 +11,7 @@ import pytest
 
 from legged_lbc import REPO_ROOT
 from legged_lbc.eval import teacher_benchmark as tb
+from legged_lbc.eval.acceptance import ACCEPTANCE_ROWS
 
 from conftest import script_main  # noqa: E402
 
@@ -31,7 +32,7 @@ def test_toy_rough_run_writes_json_and_plot(tmp_path):
     assert main(["teacher", "--time-limit-h", "1e-6", "--eval-every", "1", "--episodes", "2", "--confirm-episodes",
                  "2", "--seconds", "0.5", "--json", str(out_json), "--plot", str(png), *TOY]) == 0
     r = json.loads(out_json.read_text())
-    checks = [(row.name, p) for row in tb.ACCEPTANCE_ROWS for p in row.thresholds]
+    checks = [(row.name, p) for row in ACCEPTANCE_ROWS for p in row.thresholds]
     assert len(checks) == 9
     assert r["held"] is False and r["wall_s_to_accept"] is None and r["confirmations"] == []
     assert r["iterations"] == 1 and r["env_steps"] == 1 * 4 * 8
@@ -321,3 +322,57 @@ def test_teacher_soup_checks_a_run_folder_and_refuses_bad_input(tmp_path, capsys
             main(["teacher-soup", "--run-dir", str(run), *args])
         err = capsys.readouterr().err
         assert exc.value.code == 2 and message in err and "Traceback" not in err
+
+
+def test_a_config_with_soup_greedy_ends_the_benchmark_with_the_greedy_soup(tmp_path, monkeypatch):
+    """`soup_greedy.enabled=true`: a run that did not hold ends with the greedy soup of its own checkpoints (scored
+    on the soup's seed, on the training clock), then the soup file is checked on the evaluation seed like `--soup`."""
+    from legged_lbc.eval import run_soup
+
+    checks, scores = [], []
+
+    def fake_check(policy, env_cfg, rows, episodes, seconds, seed):
+        checks.append((Path(policy).name if isinstance(policy, (str, Path)) else "runner", seed))
+        if len(checks) == 4:
+            raise tb._Stop
+        return stub_results(rows, 0.5, False)
+
+    def fake_score(policy, env_cfg, rows, episodes, seconds, seed):
+        scores.append((Path(policy).name, episodes, seed))
+        time.sleep(0.05)
+        return stub_results(rows, {"model_1.pt": 0.2, "model_2.pt": 0.6}.get(Path(policy).name, 0.7), False)
+
+    monkeypatch.setattr(tb, "evaluate_rows", fake_check)
+    monkeypatch.setattr(run_soup, "evaluate_rows", fake_score)
+    run, out_json = tmp_path / "run", tmp_path / "t.json"
+    assert script_main("benchmark")([
+        "teacher", "--config", str(REPO_ROOT / "configs" / "teacher_flat.yaml"), "--init-from", "none",
+        "--time-limit-h", "1", "--eval-every", "1", "--episodes", "3", "--rows", "flat", "--run-dir", str(run),
+        "--json", str(out_json), *TOY, "save_interval=1", "soup_greedy.enabled=true", "soup_greedy.window=2",
+        "soup_greedy.every=1", "soup_greedy.episodes=4"]) == 0
+    r = json.loads(out_json.read_text())
+    assert scores == [("model_1.pt", 4, 7), ("model_2.pt", 4, 7), (tb.SOUP, 4, 7)]
+    assert r["soup"]["greedy"]["ingredients"] == ["model_1.pt", "model_2.pt"] == r["soup"]["ingredients"]
+    assert checks[-1] == (tb.SOUP, 123) and not r["held"]
+    assert r["eval_s_total"] < r["train_wall_s"] and r["soup"]["eval_s"] < 0.15   # the scoring is not a check
+
+
+def test_teacher_soup_greedy_makes_the_greedy_soup_of_a_run_folder(tmp_path):
+    """`teacher-soup --greedy` on a finished toy run: real scoring of its candidates up to --upto on the flat row,
+    the greedy report in the JSON, the soup file checked; a window smaller than --every is refused."""
+    from legged_lbc.learning.training import TrainConfig, train
+    from legged_lbc.config import load_config
+
+    run = tmp_path / "run"
+    train(load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_flat.yaml", [*TOY, "max_iterations=4",
+                                                                                  "save_interval=1"]), run)
+    out_json = tmp_path / "soup.json"
+    main = script_main("benchmark")
+    assert main(["teacher-soup", "--run-dir", str(run), "--greedy", "--window", "2", "--every", "1", "--upto", "2",
+                 "--rows", "flat", "--episodes", "2", "--seconds", "0.5", "--json", str(out_json)]) == 0
+    r = json.loads(out_json.read_text())
+    assert sorted(r["greedy"]["candidates"]) == ["model_1.pt", "model_2.pt"]
+    assert set(r["ingredients"]) <= {"model_1.pt", "model_2.pt"} and r["results"][0]["metrics"]["episodes"] == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["teacher-soup", "--run-dir", str(run), "--greedy", "--window", "1", "--every", "2"])
+    assert exc.value.code == 2

@@ -16,82 +16,25 @@ import argparse
 import json
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from legged_lbc.config import ConfigError, load_config
-from legged_lbc.env import LeggedEnv
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.eval.compare import PROTOCOLS
-from legged_lbc.eval.evaluation import eval_env_config, evaluate
+from legged_lbc.eval.acceptance import WALKS, AcceptanceRow, evaluate_rows, select_rows
 from legged_lbc.eval.teacher_compare import save_plot
 from legged_lbc.files import write_atomic
 from legged_lbc.learning import distributed
-from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, latest_checkpoint
-from legged_lbc.learning.policy import load_policy
-from legged_lbc.learning.soup import SOUP, soup_run
+from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, latest_checkpoint, run_checkpoints
+from legged_lbc.eval.run_soup import greedy_run_soup
+from legged_lbc.learning.soup import SOUP, GreedySoupConfig, soup_run
 from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 from legged_lbc.provenance import cpu_name, git_commit
 
-WALKS = "walks"
-"""The threshold of the flat row: the walking criterion (`EvalResult.walks()`), not a success rate."""
-
-
-@dataclass(frozen=True)
-class AcceptanceRow:
-    name: str
-    terrain: str
-    thresholds: dict[str, float | str]
-    """Protocol ('randomized', 'nominal') → lowest success rate, or WALKS."""
-
-
-ACCEPTANCE_ROWS = (
-    AcceptanceRow("hills 1.0", "hills:amplitude=1.0,roughness=0.03,frequency=0.6",
-                  {"nominal": 0.9, "randomized": 0.75}),
-    AcceptanceRow("steps 0.10", "steps:width=0.3,height=0.10", {"nominal": 0.95, "randomized": 0.95}),
-    AcceptanceRow("stairs 0.12 up", "stairs:step_height=0.12,step_width=0.3,direction=up",
-                  {"nominal": 0.95, "randomized": 0.95}),
-    AcceptanceRow("stairs 0.12 down", "stairs:step_height=0.12,step_width=0.3,direction=down",
-                  {"nominal": 0.95, "randomized": 0.95}),
-    AcceptanceRow("flat", "flat", {"nominal": WALKS}),
-)
-"""The rough teacher's acceptance rows (issue #21), every (row, protocol) a check that must hold."""
-
-
 class _Stop(Exception):
     """Raised from the iteration callback: the rows held (confirmed) or the time limit was reached."""
-
-
-def select_rows(names: list[str] | None) -> tuple[AcceptanceRow, ...]:
-    """The table, or the rows named (ConfigError naming an unknown one)."""
-    if not names:
-        return ACCEPTANCE_ROWS
-    known = {r.name: r for r in ACCEPTANCE_ROWS}
-    unknown = [n for n in names if n not in known]
-    if unknown:
-        raise ConfigError(f"unknown acceptance row(s) {unknown}; rows: {list(known)}")
-    return tuple(known[n] for n in names)
-
-
-def evaluate_rows(policy: str | Callable, env_cfg: EnvConfig, rows: tuple[AcceptanceRow, ...], episodes: int,
-                  seconds: float, seed: int) -> list[dict]:
-    """Every (row, protocol) check on fresh seeded episodes: success rate, whether it holds, the metrics.
-    `policy` is a policy callable or a checkpoint file (loaded for each check's env)."""
-    out = []
-    for row in rows:
-        for protocol, threshold in row.thresholds.items():
-            env = LeggedEnv(eval_env_config(env_cfg, episodes, seconds, seed, row.terrain, PROTOCOLS[protocol]))
-            try:
-                r = evaluate(env, load_policy(policy, env) if isinstance(policy, (str, Path)) else policy, seconds)
-            finally:
-                env.close()
-            holds = r.walks() if threshold == WALKS else r.success_rate >= threshold
-            out.append({"row": row.name, "protocol": protocol, "terrain": row.terrain, "threshold": threshold,
-                        "success_rate": r.success_rate, "holds": bool(holds), "metrics": r.as_dict()})
-    return out
 
 
 BENCH_STATE = "benchmark_state.json"
@@ -122,18 +65,26 @@ def load_state(run_dir: str | Path) -> dict:
 
 
 def soup_step(run_dir: str | Path, env_cfg: EnvConfig, rows: tuple[AcceptanceRow, ...], last: int, upto: int | None,
-              episodes: int, confirm_episodes: int, seconds: float, eval_seed: int, confirm_seed: int) -> dict:
+              episodes: int, confirm_episodes: int, seconds: float, eval_seed: int, confirm_seed: int,
+              greedy: GreedySoupConfig | None = None) -> dict:
     """The benchmark's last step: average the run's last `last` checkpoints up to iteration `upto` into
-    `run_dir/soup.pt` (Wortsman et al. 2022; docs/design.md §7), check the rows on the evaluation seed and, if
-    they all hold, confirm them on the confirmation seed. ConfigError if the run has fewer checkpoints."""
-    try:
-        paths = soup_run(run_dir, last, upto)   # on the training clock: it is part of the recipe
+    `run_dir/soup.pt` (Wortsman et al. 2022; docs/design.md §7) — or, with `greedy`, make the run's greedy soup
+    there (legged_lbc/eval/run_soup.py) — check the rows on the evaluation seed and, if they all hold, confirm them
+    on the confirmation seed. ConfigError if the run has fewer checkpoints. The soup's making (the greedy's scoring
+    included) is the recipe's and stays on the training clock; `eval_s` is the checks'."""
+    greedy_report = None
+    try:   # on the training clock: it is part of the recipe
+        if greedy is not None:
+            greedy_report = greedy_run_soup(run_dir, env_cfg, greedy, rows, upto=upto)
+            paths = [Path(p) for p in greedy_report["ingredients"]]
+        else:
+            paths = soup_run(run_dir, last, upto)
     except CheckpointError as exc:
         raise ConfigError(str(exc)) from None
     soup_path = Path(run_dir) / SOUP
     t0 = time.perf_counter()
     out = {"ingredients": [p.name for p in paths], "checkpoint": str(soup_path), "confirmation": None,
-           "results": evaluate_rows(str(soup_path), env_cfg, rows, episodes, seconds, eval_seed)}
+           "greedy": greedy_report, "results": evaluate_rows(str(soup_path), env_cfg, rows, episodes, seconds, eval_seed)}
     out["all_hold"] = all(r["holds"] for r in out["results"])
     if out["all_hold"]:
         results = evaluate_rows(str(soup_path), env_cfg, rows, confirm_episodes, seconds, confirm_seed)
@@ -152,6 +103,7 @@ def bench_teacher(args: argparse.Namespace) -> dict:
     checkpoint had cost, and the time spent after it before the interruption is reported as `lost_train_s`."""
     cfg = load_config(TrainConfig, args.config, ["max_iterations=1000000"] + list(args.overrides))
     soup_n = cfg.soup_last if getattr(args, "soup", None) is None else args.soup
+    greedy = cfg.soup_greedy if cfg.soup_greedy.enabled and getattr(args, "soup", None) is None else None
     cfg.soup_last = 0   # the benchmark takes the soup step itself, with its checks
     rows = select_rows(args.rows)
     commit = git_commit()   # the code this process runs (HEAD may move while it trains)
@@ -251,10 +203,13 @@ def bench_teacher(args: argparse.Namespace) -> dict:
         except KeyboardInterrupt:   # report the checks so far (no soup step); --resume continues the run
             out["interrupted"] = True
             save_state()
-        if soup_n and not out["held"] and not out.get("interrupted"):
-            last_it = max(int(k) for k in state["clock"])
+        last_it = max((int(k) for k in state["clock"]), default=-1)
+        if greedy and not run_checkpoints(run_dir, last_it):
+            print(f"[teacher] no checkpoint up to iteration {last_it} to make the greedy soup of; none made", flush=True)
+            greedy = None
+        if (soup_n or greedy) and not out["held"] and not out.get("interrupted"):
             out["soup"] = soup_step(run_dir, cfg.env, rows, soup_n, last_it, args.episodes, args.confirm_episodes,
-                                    args.seconds, args.eval_seed, args.confirm_seed)
+                                    args.seconds, args.eval_seed, args.confirm_seed, greedy)
             clock["eval_s"] += out["soup"]["eval_s"]
             if not args.run_dir:
                 out["soup"]["checkpoint"] = None   # it was in the temporary run folder

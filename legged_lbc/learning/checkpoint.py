@@ -36,6 +36,8 @@ INFO_KEYS = {
     "curriculum": "the terrain curriculum's state as a JSON string (absent without a curriculum)",
     "learning_rate": "the learning rate reached (exported and averaged checkpoints carry no optimizer)",
     "averaged_from": "the checkpoints a weight average was made of",
+    "soup_scoring_s": "wall time [s] a greedy soup spent scoring its candidates (a cost of the recipe beyond "
+                      "train_wall_s)",
     "teacher": "a student's teacher checkpoint (path)",
     "train_wall_s": "wall time [s] this run has trained up to this checkpoint, summed over its resumes (rank 0's "
                     "clock; evaluation and start-up excluded)",

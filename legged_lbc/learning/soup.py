@@ -4,16 +4,40 @@ greedy soup that keeps an ingredient only if it improves a score."""
 from __future__ import annotations
 
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import torch
 
+from legged_lbc.config import ConfigError
 from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, run_checkpoints, save_checkpoint
 
 SOUP = "soup.pt"
 """In a run folder: the uniform average of its last checkpoints (a training's `soup_last`, the teacher benchmark's
 `--soup N`)."""
+
+
+@dataclass
+class GreedySoupConfig:
+    """The greedy soup of a run's own checkpoints scored on the acceptance rows that a training ends with
+    (`soup_greedy.enabled`; legged_lbc/eval/run_soup.py)."""
+
+    enabled: bool = False
+    window: int = 1000
+    """Candidates from the run's last `window` iterations..."""
+    every: int = 100
+    """...every `every` iterations (and the last checkpoint)."""
+    episodes: int = 32
+    seconds: float = 10.0
+    seed: int = 7
+    """The seed of the scoring episodes: not the teacher benchmark's checks (123) nor its deciding rows (11)."""
+
+    def validate(self) -> None:
+        if self.window < 1 or self.every < 1 or self.every > self.window:
+            raise ConfigError(f"soup_greedy needs 1 <= every <= window, got every={self.every}, window={self.window}")
+        if self.episodes < 1 or self.seconds <= 0:
+            raise ConfigError(f"soup_greedy needs episodes >= 1 and seconds > 0, got {self.episodes}, {self.seconds}")
 
 
 def average_checkpoints(paths: list[str | Path]) -> dict:

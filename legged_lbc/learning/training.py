@@ -14,7 +14,7 @@ from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import TEACHER, Checkpoint
 from legged_lbc.learning.runners import (CheckpointedRunner, attach_progress_logger, learn, resume_latest,
                                          seed_everything, update_on_all_cores)
-from legged_lbc.learning.soup import SOUP, soup_run
+from legged_lbc.learning.soup import SOUP, GreedySoupConfig, soup_run
 from legged_lbc.learning.symmetry import SymmetryAugmentation, check_mode
 from legged_lbc.config import ConfigError
 from legged_lbc.env import LeggedEnv
@@ -74,6 +74,9 @@ class TrainConfig:
     soup_last: int = 0
     """When the run ends (its last iteration or its time limit), average its last N checkpoints into
     `soup.pt` in the run folder, the run's output (Wortsman et al. 2022; docs/design.md §7); 0: off."""
+    soup_greedy: GreedySoupConfig = field(default_factory=GreedySoupConfig)
+    """When the run ends: `soup.pt`, the greedy soup of its own checkpoints scored on the acceptance rows
+    (scripts/train_teacher.py runs it after training; legged_lbc/eval/run_soup.py)."""
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     model: TeacherModelConfig = field(default_factory=TeacherModelConfig)
@@ -83,6 +86,8 @@ class TrainConfig:
             raise ConfigError(f"save_interval must be >= 1, got {self.save_interval}")
         if self.soup_last < 0 or self.soup_last == 1:
             raise ConfigError(f"soup_last must be 0 (off) or >= 2 checkpoints, got {self.soup_last}")
+        if self.soup_last and self.soup_greedy.enabled:
+            raise ConfigError("soup_last and soup_greedy.enabled both write the run's soup.pt; set one of them")
 
 
 def rsl_rl_config(cfg: TrainConfig) -> dict:
