@@ -1,5 +1,5 @@
 """The whole pipeline in one run folder: flat teacher (ideal PD joints, then fine-tuned onto the actuator net)
-→ rough teacher (and its ONNX export) → DAgger student → ONNX export → evaluation report → its verdict against
+→ rough teacher (the greedy soup of its run's checkpoints, and its ONNX export) → DAgger student → ONNX export → evaluation report → its verdict against
 the shipped policies → video (`scripts/pipeline.py`, `make train`).
 
 Each stage is a script run in a subprocess with its log in `<run>/logs/<stage>.log`. A stage whose output
