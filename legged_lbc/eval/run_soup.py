@@ -16,10 +16,11 @@ import time
 from pathlib import Path
 
 from legged_lbc.env_config import EnvConfig
-from legged_lbc.files import write_atomic
 from legged_lbc.eval.acceptance import ACCEPTANCE_ROWS, AcceptanceRow, evaluate_rows
+from legged_lbc.files import write_atomic
 from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, run_checkpoints, save_checkpoint
 from legged_lbc.learning.soup import SOUP, GreedySoupConfig, average_checkpoints, greedy_soup
+from legged_lbc.learning.training import TrainConfig
 
 
 def _iteration(path: Path) -> int:
@@ -42,8 +43,8 @@ def greedy_run_soup(run_dir: str | Path, env_cfg: EnvConfig, cfg: GreedySoupConf
                     rows: tuple[AcceptanceRow, ...] = ACCEPTANCE_ROWS, out: str | Path | None = None,
                     upto: int | None = None) -> dict:
     """Score the run's candidates (checkpoints up to iteration `upto`), make their greedy soup and write it to `out`
-    (default `run_dir/soup.pt`);
-    returns the candidates' scores, the ingredients kept, the soup's score and the evaluation seconds."""
+    (default `run_dir/soup.pt`); returns the candidates' scores, each greedy step, the ingredients kept, the soup's
+    score and the seconds it took."""
     t0 = time.perf_counter()
     out = Path(run_dir) / SOUP if out is None else Path(out)
 
@@ -52,7 +53,7 @@ def greedy_run_soup(run_dir: str | Path, env_cfg: EnvConfig, cfg: GreedySoupConf
         return sum(r["success_rate"] for r in results) / len(results)
 
     candidates = soup_candidates(run_dir, cfg.window, cfg.every, upto)
-    alone = {}
+    alone: dict[str, float] = {}
     for p in candidates:
         alone[str(p)] = score(p)
         print(f"[soup] {p.name}: score {alone[str(p)]:.3f}", flush=True)
@@ -63,7 +64,7 @@ def greedy_run_soup(run_dir: str | Path, env_cfg: EnvConfig, cfg: GreedySoupConf
         steps.append({"candidate": Path(path).name, "score": soup_score, "kept": kept})
         print(f"[soup] {'keep' if kept else 'skip'} {Path(path).name}: soup score {soup_score:.3f}", flush=True)
 
-    kept, best = greedy_soup(order, lambda p: alone.get(str(p)) if str(p) in alone else score(p), on_step=report)
+    kept, best = greedy_soup(order, lambda p: alone[str(p)] if str(p) in alone else score(p), on_step=report)
     kept = sorted(kept, key=lambda p: _iteration(Path(p)))   # the infos (curriculum, clock) of the latest
     if len(kept) > 1:
         soup = average_checkpoints(kept)
@@ -81,8 +82,8 @@ SOUP_REPORT = "soup_greedy.json"
 """In a run folder: the greedy soup's scores and ingredients, written with its soup.pt."""
 
 
-def finish_with_greedy_soup(run_dir: str | Path, cfg) -> dict:
-    """A training's last step (`cfg.soup_greedy`, a TrainConfig): the run's greedy soup as `run_dir/soup.pt` and
+def finish_with_greedy_soup(run_dir: str | Path, cfg: TrainConfig) -> dict:
+    """A training's last step (`cfg.soup_greedy`): the run's greedy soup as `run_dir/soup.pt` and
     its report `soup_greedy.json`; a run whose soup of its last checkpoint is already made keeps it."""
     run_dir = Path(run_dir)
     report_path = run_dir / SOUP_REPORT

@@ -24,11 +24,11 @@ import numpy as np
 from legged_lbc.config import ConfigError, load_config
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.eval.acceptance import WALKS, AcceptanceRow, evaluate_rows, select_rows
+from legged_lbc.eval.run_soup import greedy_run_soup
 from legged_lbc.eval.teacher_compare import save_plot
 from legged_lbc.files import write_atomic
 from legged_lbc.learning import distributed
 from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, latest_checkpoint, run_checkpoints
-from legged_lbc.eval.run_soup import greedy_run_soup
 from legged_lbc.learning.soup import SOUP, GreedySoupConfig, soup_run
 from legged_lbc.learning.training import TeacherRunner, TrainConfig, train
 from legged_lbc.provenance import cpu_name, git_commit
