@@ -13,8 +13,8 @@
              env count, alternating: env steps/s, s/iteration, gradient all-reduce and all collectives per iteration.
   teacher    fine-tune the rough teacher under a wall-time limit, evaluating the acceptance rows every K iterations
              (evaluation excluded from the clock; confirmed at 64 episodes on another seed once all hold): the wall
-             time and env steps at which they held, steps/s, the CPU, a success-vs-wall-time plot; --soup N
-             averages the last N checkpoints as the last step of a run that did not hold.
+             time and env steps at which they held, steps/s, the CPU, a success-vs-wall-time plot; a run that did
+             not hold ends with the config's soup (the rough config's greedy soup; --soup N: its last N averaged).
   teacher-soup  the teacher benchmark's last step for a run folder: the uniform average of its last N checkpoints
              (up to an iteration), or with --greedy the greedy soup of its checkpoints scored on the acceptance rows
              (legged_lbc/eval/run_soup.py), checked on the rows and confirmed like a checkpoint of the run.
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--resume", action="store_true", help="continue the interrupted run in --run-dir from its last "
                    "checkpoint (same options); its clock resumes at that checkpoint's training time")
     t.add_argument("--soup", type=int, metavar="N", help="if the rows did not hold: average the last N "
-                   "checkpoints and check that (0: off; default: the config's soup_last)")
+                   "checkpoints and check that (0: no soup; default: the config's soup_greedy, else its soup_last)")
     t.add_argument("--plot", help="write the success-vs-wall-time plot here (PNG)")
     t.add_argument("--json", help="also write the result here")
     t.add_argument("overrides", nargs="*", help="config overrides key.sub=value (e.g. ppo.symmetry=lr)")
