@@ -2,9 +2,10 @@
 `configs/teacher_rough.yaml` fine-tuned from the flat teacher) under a wall-time limit, evaluate the acceptance
 rows every K iterations and at the last one (the time limit or `--max-env-steps`; evaluation excluded from the
 training clock), and once all hold confirm them with more episodes on another seed; report the training wall
-time and env steps at which they held, and plot each row's success against training wall time. With `--soup N`
-a run that ends without acceptance takes one last step: the uniform average of its last N checkpoints, checked
-and confirmed the same way (`teacher-soup` does that step for a finished run folder).
+time and env steps at which they held, and plot each row's success against training wall time. A run that ends
+without acceptance takes one last step: the config's soup (the rough config's greedy soup of its own checkpoints,
+legged_lbc/eval/run_soup.py; `--soup N`: the uniform average of its last N instead), checked and confirmed the same
+way (`teacher-soup` does that step for a finished run folder).
 
 Env steps are num_steps_per_env × num_envs per iteration, summed over the run's iterations and recorded per
 iteration (a branch resumed with another batch size counts each part at its own); mirrored samples (`ppo.symmetry`)
