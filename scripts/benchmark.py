@@ -285,7 +285,6 @@ def main(argv: list[str] | None = None) -> int:
             from legged_lbc.eval.teacher_benchmark import select_rows, soup_step
             from legged_lbc.learning.checkpoint import run_checkpoints
             from legged_lbc.learning.policy import checkpoint_train_config
-
             from legged_lbc.learning.soup import GreedySoupConfig
 
             if args.last < 2:

@@ -11,20 +11,16 @@ checkpoint when no candidate raised the score."""
 from __future__ import annotations
 
 import json
-import re
 import time
 from pathlib import Path
 
 from legged_lbc.env_config import EnvConfig
 from legged_lbc.eval.acceptance import ACCEPTANCE_ROWS, AcceptanceRow, evaluate_rows
 from legged_lbc.files import write_atomic
-from legged_lbc.learning.checkpoint import Checkpoint, CheckpointError, run_checkpoints, save_checkpoint
+from legged_lbc.learning.checkpoint import (Checkpoint, CheckpointError, checkpoint_iteration, run_checkpoints,
+                                            save_checkpoint)
 from legged_lbc.learning.soup import SOUP, GreedySoupConfig, average_checkpoints, greedy_soup
 from legged_lbc.learning.training import TrainConfig
-
-
-def _iteration(path: Path) -> int:
-    return int(re.fullmatch(r"model_(\d+)\.pt", path.name).group(1))
 
 
 def soup_candidates(run_dir: str | Path, window: int, every: int, upto: int | None = None) -> list[Path]:
@@ -34,8 +30,8 @@ def soup_candidates(run_dir: str | Path, window: int, every: int, upto: int | No
     if not found:
         within = f" up to iteration {upto}" if upto is not None else ""
         raise CheckpointError(f"no checkpoint model_<iteration>.pt in '{run_dir}'{within} to make a soup of")
-    last = _iteration(found[-1])
-    picked = [p for p in found if _iteration(p) > last - window and _iteration(p) % every == 0]
+    last = checkpoint_iteration(found[-1])
+    picked = [p for p in found if (it := checkpoint_iteration(p)) > last - window and it % every == 0]
     return picked if picked and picked[-1] == found[-1] else picked + [found[-1]]
 
 
@@ -65,7 +61,7 @@ def greedy_run_soup(run_dir: str | Path, env_cfg: EnvConfig, cfg: GreedySoupConf
         print(f"[soup] {'keep' if kept else 'skip'} {Path(path).name}: soup score {soup_score:.3f}", flush=True)
 
     kept, best = greedy_soup(order, lambda p: alone[str(p)] if str(p) in alone else score(p), on_step=report)
-    kept = sorted(kept, key=lambda p: _iteration(Path(p)))   # the infos (curriculum, clock) of the latest
+    kept = sorted(kept, key=checkpoint_iteration)   # the infos (curriculum, clock) of the latest
     if len(kept) > 1:
         soup = average_checkpoints(kept)
     else:
@@ -87,7 +83,8 @@ def finish_with_greedy_soup(run_dir: str | Path, cfg: TrainConfig) -> dict:
     its report `soup_greedy.json`; a run whose soup of its last checkpoint is already made keeps it."""
     run_dir = Path(run_dir)
     report_path = run_dir / SOUP_REPORT
-    last = run_checkpoints(run_dir)[-1].name if run_checkpoints(run_dir) else None
+    found = run_checkpoints(run_dir)
+    last = found[-1].name if found else None
     if report_path.is_file() and (run_dir / SOUP).is_file():
         report = json.loads(report_path.read_text())
         if report.get("last") == last:

@@ -199,10 +199,15 @@ def remove_partial_writes(run_dir: str | Path) -> list[Path]:
     return _remove_partial(run_dir, "*.pt*.tmp")
 
 
+def checkpoint_iteration(path: str | Path) -> int | None:
+    """The iteration in a run folder's model_<iteration>.pt file name (None for any other name)."""
+    m = re.fullmatch(r"model_(\d+)\.pt", Path(path).name)
+    return int(m.group(1)) if m else None
+
+
 def run_checkpoints(run_dir: str | Path, upto: int | None = None) -> list[Path]:
     """The run folder's model_<iteration>.pt files in iteration order, those after iteration `upto` left out."""
-    found = sorted((int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt")
-                   if (m := re.fullmatch(r"model_(\d+)\.pt", p.name)))
+    found = sorted((it, p) for p in Path(run_dir).glob("model_*.pt") if (it := checkpoint_iteration(p)) is not None)
     return [p for it, p in found if upto is None or it <= upto]
 
 
