@@ -39,7 +39,7 @@ class Stage:
     """File in the run folder that marks the stage as done."""
     shipped: str | None = None
     """The shipped artifact `FROM=` uses instead (under export/anymal_c/); a stage before FROM without one is
-    skipped (the PD bootstrap of the shipped flat teacher)."""
+    skipped (the PD bootstrap of the shipped flat teacher, which is on the actuator net)."""
 
 
 STAGES = (

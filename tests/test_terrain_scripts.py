@@ -190,3 +190,19 @@ def test_terrain_evaluation_holds_the_start_heading():
                           on_step=lambda e: seen.append(e.commands.steers.copy()))
         assert result.holds_heading == hold and all(s.all() == hold for s in seen)
     env.close()
+
+
+def test_flat_evaluation_draws_every_yaw_rate_whatever_the_training_config():
+    """Random-command evaluation is one protocol for every policy: a rough-config policy trained with heading
+    commands (`commands.heading_prob` 0.5) is evaluated with every ωz drawn, as the sim-to-sim episodes are."""
+    rough = load_config(TrainConfig, "configs/teacher_rough.yaml", ["env.num_threads=1"]).env
+    assert rough.commands.heading_prob > 0
+    cfg = eval_env_config(rough, 32, 0.1, 5, terrain="flat", nominal=True)
+    assert cfg.commands.heading_prob == 0.0
+    env = LeggedEnv(cfg)
+    seen = []
+    evaluate(env, lambda o: torch.zeros(env.num_envs, env.num_actions), 0.1,
+             on_step=lambda e: seen.append((e.commands.steers.copy(), e.commands.commands[:, 2].copy())))
+    assert not any(s.any() for s, _ in seen)
+    assert np.abs(seen[-1][1]).max() > 0.5      # drawn over |ωz| <= 1, not a heading controller's small rates
+    env.close()

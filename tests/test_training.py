@@ -112,11 +112,11 @@ def test_fine_tuning_starts_gently_from_a_trained_teacher(tmp_path):
 
     cfg = load_config(TrainConfig, REPO_ROOT / "configs" / "teacher_flat.yaml",
                       ["env.num_envs=2", "env.num_threads=1", "max_iterations=0"])
-    runner = train(cfg, tmp_path / "ft", init_from=REPO_ROOT / "export/anymal_c/teacher_flat.pt")
+    runner = train(cfg, tmp_path / "ft", init_from=REPO_ROOT / "export/anymal_c/baselines/teacher_flat_pd.pt")
     assert runner.alg.learning_rate == FINETUNE_LEARNING_RATE
     norm = runner.alg.actor.obs_normalizer
     assert int(norm.count) == cfg.num_steps_per_env * 2
-    shipped = torch.load(REPO_ROOT / "export/anymal_c/teacher_flat.pt", weights_only=True)["actor_state_dict"]
+    shipped = torch.load(REPO_ROOT / "export/anymal_c/baselines/teacher_flat_pd.pt", weights_only=True)["actor_state_dict"]
     const = shipped["obs_normalizer._std"][0] < 1e-3
     assert const.sum() >= 10                                  # normals, thigh contacts, friction, push force
     assert torch.all(norm._std[0, const] == 1.0) and torch.all(norm._mean[0, const] == 0.0)

@@ -97,6 +97,9 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
     cfg.episode_length_s = seconds + 10.0
     cfg.commands.resample_time_s = [COMMAND_PERIOD_S, COMMAND_PERIOD_S]
     cfg.commands.zero_prob = 0.0
+    # every ωz drawn from its range, whatever the policy trained with (a rough-config policy's heading commands
+    # would steer half of them: smaller, smoother ωz), as the deploy runner's sim-to-sim episodes draw them
+    cfg.commands.heading_prob = 0.0
     for k, v in EVAL_RANGES.items():
         setattr(cfg.commands, k, list(v))
     return cfg
