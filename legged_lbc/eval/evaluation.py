@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from legged_lbc.env import LeggedEnv
-from legged_lbc.env_config import EnvConfig
+from legged_lbc.env_config import CommandConfig, EnvConfig
 from legged_lbc.mdp.commands import tracking_errors
 from legged_lbc.sim.math3d import yaw_of
 from legged_lbc.mdp.latency import LatencyConfig
@@ -95,14 +95,20 @@ def eval_env_config(base: EnvConfig, episodes: int, seconds: float, seed: int,
     cfg.randomization.push.enabled = False
     cfg.num_envs, cfg.seed = episodes, seed
     cfg.episode_length_s = seconds + 10.0
-    cfg.commands.resample_time_s = [COMMAND_PERIOD_S, COMMAND_PERIOD_S]
-    cfg.commands.zero_prob = 0.0
-    # every ωz drawn from its range, whatever the policy trained with (a rough-config policy's heading commands
-    # would steer half of them: smaller, smoother ωz), as the deploy runner's sim-to-sim episodes draw them
-    cfg.commands.heading_prob = 0.0
-    for k, v in EVAL_RANGES.items():
-        setattr(cfg.commands, k, list(v))
+    eval_commands(cfg.commands)
     return cfg
+
+
+def eval_commands(commands: CommandConfig) -> CommandConfig:
+    """The evaluation's random commands, whatever the policy trained with (here and in sim-to-sim): the
+    evaluation ranges, a new command every COMMAND_PERIOD_S, none zero, every ωz drawn (a rough-config policy's
+    heading commands would steer half of them: smaller, smoother ωz). Sets them on `commands` and returns it."""
+    commands.resample_time_s = [COMMAND_PERIOD_S, COMMAND_PERIOD_S]
+    commands.zero_prob = 0.0
+    commands.heading_prob = 0.0
+    for k, v in EVAL_RANGES.items():
+        setattr(commands, k, list(v))
+    return commands
 
 
 def evaluate_checkpoint(path: str | Path, base: EnvConfig, episodes: int, seconds: float, seed: int,

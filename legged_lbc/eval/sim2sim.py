@@ -48,7 +48,7 @@ from legged_lbc.actuators.stage import ActuatorStage
 from legged_lbc.deploy.contract import TEACHER
 from legged_lbc.deploy.runner import PolicyRunner
 from legged_lbc.env_config import CommandConfig, InitStateConfig
-from legged_lbc.eval.evaluation import COMMAND_PERIOD_S, EVAL_RANGES, PUSH_DURATION_S, EvalResult, evaluate
+from legged_lbc.eval.evaluation import PUSH_DURATION_S, EvalResult, eval_commands, evaluate
 from legged_lbc.eval.sim2sim_edits import apply_edits
 from legged_lbc.eval.sim2sim_model import (ForeignRobot, contact_model, load_foreign_robot, matrix_to_quat,
                                            quat_multiply)
@@ -120,9 +120,7 @@ class Sim2SimEnv:
         self.actuator = ActuatorStage(act_cfg, r, n, strength=False)
         self.sim = BatchedSim(r.model, n, num_threads, separate_models=self.terrain_stage.heightfield)
         self.actuator.attach(self.sim)
-        cmd_cfg = CommandConfig(resample_time_s=[COMMAND_PERIOD_S, COMMAND_PERIOD_S], zero_prob=0.0,
-                                **{k: list(v) for k, v in EVAL_RANGES.items()})
-        self.commands = CommandSampler(cmd_cfg, n, self.dt, self.rng)
+        self.commands = CommandSampler(eval_commands(CommandConfig()), n, self.dt, self.rng)
         if self.terrain_stage.directional.any():
             self.commands.forward_only = self.terrain_stage.directional
         self.cfg = SimpleNamespace(terrain=terrain, terrain_nominal_friction=True, randomization=RandomizationConfig())
